@@ -1,0 +1,36 @@
+# Every target sets itself up: a fresh clone needs only `make demo` or `make test`.
+VENV    := .venv
+PY      := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+PYTHON3 ?= python3
+
+.PHONY: demo test test-fast lint bench system-deps clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON3) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test,lint,bench]'
+	touch $(STAMP)
+
+system-deps:
+	bash scripts/system-deps.sh
+
+demo: $(STAMP)
+	$(VENV)/bin/placemate demo
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check runtime processes drivers faces tests
+	$(VENV)/bin/mypy runtime processes
+
+test: lint system-deps
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+test-fast: lint
+	$(PY) -m pytest -q -m "not slow" $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	for b in bus planner tracking speech arm display pipeline; do \
+		$(VENV)/bin/placemate bench $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) .placemate .pytest_cache .mypy_cache .ruff_cache

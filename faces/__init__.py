@@ -1,0 +1,1 @@
+"""placemate: faces. The robot's face library, drawn with OpenCV (see `faces.library`)."""

@@ -1,0 +1,1 @@
+"""A minimal node for the foundation tests: it echoes every valid message back."""

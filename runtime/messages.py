@@ -1,0 +1,735 @@
+"""The wire contract v1 (DESIGN §4): every message as a frozen dataclass, one msgpack codec.
+
+Each message type knows its key (relative to the namespace) and how to turn itself into a
+plain map and back. Decoding validates everything it reads and raises `MessageError`
+naming the offending field; nothing else escapes `decode`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol, TypeVar
+
+import msgpack
+import numpy as np
+
+WIRE_VERSION = 1
+MAX_NAME_LEN = 64
+MAX_TEXT_LEN = 4096
+MAX_ITEMS = 64
+MAX_CELLS = 1 << 16
+MAX_COORD = 1e3
+MAX_PAYLOAD = 1 << 20
+
+JOINT_NAMES = (
+    "head",
+    "neck",
+    "torso",
+    "left_shoulder",
+    "left_elbow",
+    "left_hand",
+    "right_shoulder",
+    "right_elbow",
+    "right_hand",
+    "left_hip",
+    "left_knee",
+    "left_foot",
+    "right_hip",
+    "right_knee",
+    "right_foot",
+)
+DIRECTIONS = ("left", "right", "front", "behind", "on", "near")
+ROBOT_REF = "robot"
+CONFIGS = ("G", "GY", "GYR", "G-H", "GY-H", "GYR-H", "G-HF", "GY-HF", "GYR-HF")
+
+
+class MessageError(ValueError):
+    """A message that does not satisfy the wire contract; `field` names where."""
+
+    def __init__(self, field_name: str, reason: str) -> None:
+        super().__init__(f"{field_name}: {reason}")
+        self.field = field_name
+        self.reason = reason
+
+
+# --- validation helpers: each takes the map, the key and the dotted path for errors ---
+
+
+def _get(m: Mapping[str, Any], key: str, path: str) -> Any:
+    if key not in m:
+        raise MessageError(f"{path}{key}", "missing")
+    return m[key]
+
+
+def _num(v: Any, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise MessageError(where, f"expected a number, got {type(v).__name__}")
+    f = float(v)
+    if not math.isfinite(f):
+        raise MessageError(where, f"must be finite, got {f}")
+    if not lo <= f <= hi:
+        raise MessageError(where, f"must be within [{lo}, {hi}], got {f}")
+    return f
+
+
+def _int(v: Any, where: str, lo: int = -(1 << 62), hi: int = 1 << 62) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise MessageError(where, f"expected an integer, got {type(v).__name__}")
+    if not lo <= v <= hi:
+        raise MessageError(where, f"must be within [{lo}, {hi}], got {v}")
+    return v
+
+
+def _str(v: Any, where: str, max_len: int = MAX_NAME_LEN) -> str:
+    if not isinstance(v, str):
+        raise MessageError(where, f"expected a string, got {type(v).__name__}")
+    if len(v) > max_len:
+        raise MessageError(where, f"longer than {max_len} characters")
+    return v
+
+
+def _choice(v: Any, where: str, choices: Sequence[str]) -> str:
+    s = _str(v, where)
+    if s not in choices:
+        raise MessageError(where, f"must be one of {', '.join(choices)}; got {s!r}")
+    return s
+
+
+def _bool(v: Any, where: str) -> bool:
+    if not isinstance(v, bool):
+        raise MessageError(where, f"expected true or false, got {type(v).__name__}")
+    return v
+
+
+def _opt_bool(v: Any, where: str) -> bool | None:
+    return None if v is None else _bool(v, where)
+
+
+def _opt_str(v: Any, where: str, max_len: int = MAX_TEXT_LEN) -> str | None:
+    return None if v is None else _str(v, where, max_len)
+
+
+def _list(v: Any, where: str, max_len: int = MAX_ITEMS) -> list[Any]:
+    if not isinstance(v, list | tuple):
+        raise MessageError(where, f"expected an array, got {type(v).__name__}")
+    if len(v) > max_len:
+        raise MessageError(where, f"more than {max_len} items")
+    return list(v)
+
+
+def _map(v: Any, where: str, max_len: int = MAX_ITEMS) -> dict[Any, Any]:
+    if not isinstance(v, dict):
+        raise MessageError(where, f"expected a map, got {type(v).__name__}")
+    if len(v) > max_len:
+        raise MessageError(where, f"more than {max_len} entries")
+    return v
+
+
+def _vec(v: Any, where: str, n: int, bound: float = MAX_COORD) -> tuple[float, ...]:
+    items = _list(v, where)
+    if len(items) != n:
+        raise MessageError(where, f"expected {n} numbers, got {len(items)}")
+    return tuple(_num(x, f"{where}[{i}]", -bound, bound) for i, x in enumerate(items))
+
+
+def _xy(v: Any, where: str) -> tuple[float, float]:
+    x, y = _vec(v, where, 2)
+    return (x, y)
+
+
+def _xyz(v: Any, where: str) -> tuple[float, float, float]:
+    x, y, z = _vec(v, where, 3)
+    return (x, y, z)
+
+
+def _opt_xy(v: Any, where: str) -> tuple[float, float] | None:
+    return None if v is None else _xy(v, where)
+
+
+def _cell(v: Any, where: str) -> tuple[int, int]:
+    items = _list(v, where)
+    if len(items) != 2:
+        raise MessageError(where, f"expected [ix, iy], got {len(items)} items")
+    return (_int(items[0], f"{where}[0]", 0, MAX_CELLS), _int(items[1], f"{where}[1]", 0, MAX_CELLS))
+
+
+def _opt_cell(v: Any, where: str) -> tuple[int, int] | None:
+    return None if v is None else _cell(v, where)
+
+
+def _plain(v: Any, where: str, depth: int = 0) -> Any:
+    """A JSON-like value (for free-form scenario parameters), bounded in size and depth."""
+    if depth > 4:
+        raise MessageError(where, "nested too deeply")
+    if v is None or isinstance(v, bool | str):
+        return _str(v, where, MAX_TEXT_LEN) if isinstance(v, str) else v
+    if isinstance(v, int | float):
+        return _num(v, where) if isinstance(v, float) else v
+    if isinstance(v, list | tuple):
+        return [_plain(x, f"{where}[{i}]", depth + 1) for i, x in enumerate(_list(v, where))]
+    if isinstance(v, dict):
+        return {
+            _str(k, f"{where}.<key>"): _plain(x, f"{where}.{k}", depth + 1)
+            for k, x in _map(v, where).items()
+        }
+    raise MessageError(where, f"unsupported value of type {type(v).__name__}")
+
+
+# --- header ---
+
+
+@dataclass(frozen=True)
+class Header:
+    """The fields every message carries: version, publish time, publisher, sequence."""
+
+    stamp: float
+    src: str
+    seq: int
+    v: int = WIRE_VERSION
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"v": self.v, "stamp": self.stamp, "src": self.src, "seq": self.seq}
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> Header:
+        v = _int(_get(m, "v", ""), "v")
+        if v != WIRE_VERSION:
+            raise MessageError("v", f"unsupported wire version {v}, this build speaks {WIRE_VERSION}")
+        return cls(
+            stamp=_num(_get(m, "stamp", ""), "stamp", 0.0),
+            src=_str(_get(m, "src", ""), "src"),
+            seq=_int(_get(m, "seq", ""), "seq", 0),
+            v=v,
+        )
+
+
+class Message(Protocol):
+    KEY: ClassVar[str]
+
+    def to_wire(self) -> dict[str, Any]: ...
+
+
+M = TypeVar("M", bound="Message")
+
+
+# --- message bodies ---
+
+
+@dataclass(frozen=True)
+class Skeleton:
+    user: int
+    joints: Mapping[str, tuple[float, float, float]]
+    confidence: Mapping[str, float]
+    KEY: ClassVar[str] = "kinect/skeleton"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {
+            "user": self.user,
+            "joints": {k: list(v) for k, v in self.joints.items()},
+            "confidence": dict(self.confidence),
+        }
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> Skeleton:
+        joints_in = _map(_get(m, "joints", ""), "joints")
+        joints = {
+            _choice(k, "joints.<name>", JOINT_NAMES): _xyz(v, f"joints.{k}")
+            for k, v in joints_in.items()
+        }
+        conf_in = _map(_get(m, "confidence", ""), "confidence")
+        conf = {
+            _choice(k, "confidence.<name>", JOINT_NAMES): _num(v, f"confidence.{k}", 0.0, 1.0)
+            for k, v in conf_in.items()
+        }
+        return cls(user=_int(_get(m, "user", ""), "user", 0, 1 << 16), joints=joints, confidence=conf)
+
+
+@dataclass(frozen=True)
+class Pointing:
+    arm: str
+    origin: tuple[float, float, float]
+    target: tuple[float, float]
+    confidence: float
+    KEY: ClassVar[str] = "gesture/pointing"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {
+            "arm": self.arm,
+            "origin": list(self.origin),
+            "target": list(self.target),
+            "confidence": self.confidence,
+        }
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> Pointing:
+        return cls(
+            arm=_choice(_get(m, "arm", ""), "arm", ("left", "right")),
+            origin=_xyz(_get(m, "origin", ""), "origin"),
+            target=_xy(_get(m, "target", ""), "target"),
+            confidence=_num(_get(m, "confidence", ""), "confidence", 0.0, 1.0),
+        )
+
+
+@dataclass(frozen=True)
+class Utterance:
+    text: str
+    confidence: float
+    start: float
+    end: float
+    KEY: ClassVar[str] = "speech/utterance"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"text": self.text, "confidence": self.confidence, "start": self.start, "end": self.end}
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> Utterance:
+        start = _num(_get(m, "start", ""), "start", 0.0)
+        end = _num(_get(m, "end", ""), "end", 0.0)
+        if end < start:
+            raise MessageError("end", f"before start ({end} < {start})")
+        return cls(
+            text=_str(_get(m, "text", ""), "text", MAX_TEXT_LEN),
+            confidence=_num(_get(m, "confidence", ""), "confidence", 0.0, 1.0),
+            start=start,
+            end=end,
+        )
+
+
+@dataclass(frozen=True)
+class Ref:
+    """One referring relation: the goal lies in direction `dir` of `ref`."""
+
+    dir: str
+    ref: str
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"dir": self.dir, "ref": self.ref}
+
+    @classmethod
+    def from_wire(cls, m: Any, where: str) -> Ref:
+        mm = _map(m, where)
+        return cls(
+            dir=_choice(_get(mm, "dir", f"{where}."), f"{where}.dir", DIRECTIONS),
+            ref=_str(_get(mm, "ref", f"{where}."), f"{where}.ref"),
+        )
+
+
+@dataclass(frozen=True)
+class Expression:
+    text: str
+    affirm: bool | None
+    refs: tuple[Ref, ...] = ()
+    KEY: ClassVar[str] = "language/expression"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"text": self.text, "affirm": self.affirm, "refs": [r.to_wire() for r in self.refs]}
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> Expression:
+        refs = _list(_get(m, "refs", ""), "refs", 16)
+        return cls(
+            text=_str(_get(m, "text", ""), "text", MAX_TEXT_LEN),
+            affirm=_opt_bool(_get(m, "affirm", ""), "affirm"),
+            refs=tuple(Ref.from_wire(r, f"refs[{i}]") for i, r in enumerate(refs)),
+        )
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    name: str
+    xy: tuple[float, float]
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"name": self.name, "xy": list(self.xy)}
+
+
+@dataclass(frozen=True)
+class Scene:
+    size: tuple[float, float]
+    grid: tuple[int, int]
+    objects: tuple[SceneObject, ...]
+    held: str
+    KEY: ClassVar[str] = "scene"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {
+            "table": {"size": list(self.size), "grid": list(self.grid)},
+            "objects": [o.to_wire() for o in self.objects],
+            "held": self.held,
+        }
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> Scene:
+        table = _map(_get(m, "table", ""), "table")
+        size = _vec(_get(table, "size", "table."), "table.size", 2, 100.0)
+        if min(size) <= 0:
+            raise MessageError("table.size", "must be positive")
+        gx, gy = _cell(_get(table, "grid", "table."), "table.grid")
+        if gx < 1 or gy < 1 or gx * gy > MAX_CELLS:
+            raise MessageError("table.grid", f"must be at least 1x1 and at most {MAX_CELLS} cells")
+        objects = []
+        for i, o in enumerate(_list(_get(m, "objects", ""), "objects")):
+            om = _map(o, f"objects[{i}]")
+            objects.append(
+                SceneObject(
+                    name=_str(_get(om, "name", f"objects[{i}]."), f"objects[{i}].name"),
+                    xy=_xy(_get(om, "xy", f"objects[{i}]."), f"objects[{i}].xy"),
+                )
+            )
+        return cls(
+            size=(size[0], size[1]),
+            grid=(gx, gy),
+            objects=tuple(objects),
+            held=_str(_get(m, "held", ""), "held"),
+        )
+
+
+@dataclass(frozen=True)
+class Belief:
+    trial: int
+    step: int
+    shape: tuple[int, int]
+    probs: bytes
+    argmax: tuple[int, int]
+    p_max: float
+    entropy: float
+    confusion: int
+    committed: bool
+    KEY: ClassVar[str] = "planner/belief"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {
+            "trial": self.trial,
+            "step": self.step,
+            "shape": list(self.shape),
+            "probs": self.probs,
+            "argmax": list(self.argmax),
+            "p_max": self.p_max,
+            "entropy": self.entropy,
+            "confusion": self.confusion,
+            "committed": self.committed,
+        }
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> Belief:
+        shape = _cell(_get(m, "shape", ""), "shape")
+        n = shape[0] * shape[1]
+        if n < 1 or n > MAX_CELLS:
+            raise MessageError("shape", f"must hold 1..{MAX_CELLS} cells")
+        probs = _get(m, "probs", "")
+        if not isinstance(probs, bytes):
+            raise MessageError("probs", f"expected bytes, got {type(probs).__name__}")
+        if len(probs) != 4 * n:
+            raise MessageError("probs", f"expected {4 * n} bytes for shape {list(shape)}, got {len(probs)}")
+        p = np.frombuffer(probs, dtype="<f4")
+        if not np.all(np.isfinite(p)) or p.min() < 0:
+            raise MessageError("probs", "must be finite and non-negative")
+        if abs(float(p.sum(dtype=np.float64)) - 1.0) > 1e-3:
+            raise MessageError("probs", f"must sum to 1, sums to {float(p.sum()):.6f}")
+        argmax = _cell(_get(m, "argmax", ""), "argmax")
+        if argmax[0] >= shape[0] or argmax[1] >= shape[1]:
+            raise MessageError("argmax", f"{list(argmax)} is outside shape {list(shape)}")
+        return cls(
+            trial=_int(_get(m, "trial", ""), "trial", 0),
+            step=_int(_get(m, "step", ""), "step", 0),
+            shape=shape,
+            probs=probs,
+            argmax=argmax,
+            p_max=_num(_get(m, "p_max", ""), "p_max", 0.0, 1.0),
+            entropy=_num(_get(m, "entropy", ""), "entropy", 0.0, math.log(MAX_CELLS) + 1e-6),
+            confusion=_int(_get(m, "confusion", ""), "confusion", 0, 119),
+            committed=_bool(_get(m, "committed", ""), "committed"),
+        )
+
+
+ACTION_KINDS = ("wait", "hover", "place")
+
+
+@dataclass(frozen=True)
+class Action:
+    trial: int
+    step: int
+    kind: str
+    cell: tuple[int, int] | None
+    xy: tuple[float, float] | None
+    question: str | None
+    KEY: ClassVar[str] = "planner/action"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {
+            "trial": self.trial,
+            "step": self.step,
+            "kind": self.kind,
+            "cell": None if self.cell is None else list(self.cell),
+            "xy": None if self.xy is None else list(self.xy),
+            "question": self.question,
+        }
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> Action:
+        kind = _choice(_get(m, "kind", ""), "kind", ACTION_KINDS)
+        cell = _opt_cell(_get(m, "cell", ""), "cell")
+        xy = _opt_xy(_get(m, "xy", ""), "xy")
+        if kind != "wait" and (cell is None or xy is None):
+            raise MessageError("cell", f"a {kind} needs a cell and an xy")
+        return cls(
+            trial=_int(_get(m, "trial", ""), "trial", 0),
+            step=_int(_get(m, "step", ""), "step", 0),
+            kind=kind,
+            cell=cell,
+            xy=xy,
+            question=_opt_str(_get(m, "question", ""), "question"),
+        )
+
+
+ARM_COMMAND_KINDS = ("hover", "place", "home", "stop")
+
+
+@dataclass(frozen=True)
+class ArmCommand:
+    id: int
+    kind: str
+    xy: tuple[float, float] | None
+    KEY: ClassVar[str] = "arm/command"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"id": self.id, "kind": self.kind, "xy": None if self.xy is None else list(self.xy)}
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> ArmCommand:
+        kind = _choice(_get(m, "kind", ""), "kind", ARM_COMMAND_KINDS)
+        xy = _opt_xy(_get(m, "xy", ""), "xy")
+        if kind in ("hover", "place") and xy is None:
+            raise MessageError("xy", f"a {kind} command needs an xy")
+        return cls(id=_int(_get(m, "id", ""), "id", 0), kind=kind, xy=xy)
+
+
+@dataclass(frozen=True)
+class ArmState:
+    joints: Mapping[str, float]
+    ee: tuple[float, float, float]
+    holding: bool
+    busy: bool
+    last_id: int | None
+    last_ok: bool
+    error: str | None
+    KEY: ClassVar[str] = "arm/state"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {
+            "joints": dict(self.joints),
+            "ee": list(self.ee),
+            "holding": self.holding,
+            "busy": self.busy,
+            "last_id": self.last_id,
+            "last_ok": self.last_ok,
+            "error": self.error,
+        }
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> ArmState:
+        joints_in = _map(_get(m, "joints", ""), "joints")
+        joints = {
+            _str(k, "joints.<name>"): _num(v, f"joints.{k}", -2 * math.pi, 2 * math.pi)
+            for k, v in joints_in.items()
+        }
+        last_id = _get(m, "last_id", "")
+        return cls(
+            joints=joints,
+            ee=_xyz(_get(m, "ee", ""), "ee"),
+            holding=_bool(_get(m, "holding", ""), "holding"),
+            busy=_bool(_get(m, "busy", ""), "busy"),
+            last_id=None if last_id is None else _int(last_id, "last_id", 0),
+            last_ok=_bool(_get(m, "last_ok", ""), "last_ok"),
+            error=_opt_str(_get(m, "error", ""), "error"),
+        )
+
+
+@dataclass(frozen=True)
+class Goal:
+    """Where the simulated person wants the object, from a step on."""
+
+    xy: tuple[float, float]
+    from_step: int
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"xy": list(self.xy), "from_step": self.from_step}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What the simulated person does in a trial (DESIGN §6): goals, seed, behaviour."""
+
+    goals: tuple[Goal, ...]
+    seed: int
+    person: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_wire(self) -> dict[str, Any]:
+        return {
+            "goals": [g.to_wire() for g in self.goals],
+            "seed": self.seed,
+            "person": dict(self.person),
+        }
+
+    @classmethod
+    def from_wire(cls, m: Any, where: str) -> Scenario:
+        mm = _map(m, where)
+        goals = []
+        for i, g in enumerate(_list(_get(mm, "goals", f"{where}."), f"{where}.goals", 16)):
+            gm = _map(g, f"{where}.goals[{i}]")
+            goals.append(
+                Goal(
+                    xy=_xy(_get(gm, "xy", f"{where}.goals[{i}]."), f"{where}.goals[{i}].xy"),
+                    from_step=_int(
+                        _get(gm, "from_step", f"{where}.goals[{i}]."),
+                        f"{where}.goals[{i}].from_step",
+                        0,
+                        1 << 20,
+                    ),
+                )
+            )
+        if not goals:
+            raise MessageError(f"{where}.goals", "needs at least one goal")
+        person = _plain(mm.get("person", {}), f"{where}.person")
+        if not isinstance(person, dict):
+            raise MessageError(f"{where}.person", "expected a map")
+        return cls(
+            goals=tuple(goals),
+            seed=_int(_get(mm, "seed", f"{where}."), f"{where}.seed", 0, (1 << 32) - 1),
+            person=person,
+        )
+
+
+TRIAL_COMMANDS = ("start", "stop")
+TASKS = ("simple", "complex")
+
+
+@dataclass(frozen=True)
+class TrialControl:
+    cmd: str
+    trial: int
+    config: str
+    task: str
+    scenario: Scenario | None = None
+    KEY: ClassVar[str] = "trial/control"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {
+            "cmd": self.cmd,
+            "trial": self.trial,
+            "config": self.config,
+            "task": self.task,
+            "scenario": None if self.scenario is None else self.scenario.to_wire(),
+        }
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> TrialControl:
+        scenario = _get(m, "scenario", "")
+        return cls(
+            cmd=_choice(_get(m, "cmd", ""), "cmd", TRIAL_COMMANDS),
+            trial=_int(_get(m, "trial", ""), "trial", 0),
+            config=_choice(_get(m, "config", ""), "config", CONFIGS),
+            task=_choice(_get(m, "task", ""), "task", TASKS),
+            scenario=None if scenario is None else Scenario.from_wire(scenario, "scenario"),
+        )
+
+
+TRIAL_EVENTS = ("started", "placed", "aborted")
+
+
+@dataclass(frozen=True)
+class TrialEvent:
+    trial: int
+    kind: str
+    step: int
+    xy: tuple[float, float] | None
+    duration: float
+    KEY: ClassVar[str] = "trial/event"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {
+            "trial": self.trial,
+            "kind": self.kind,
+            "step": self.step,
+            "xy": None if self.xy is None else list(self.xy),
+            "duration": self.duration,
+        }
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> TrialEvent:
+        return cls(
+            trial=_int(_get(m, "trial", ""), "trial", 0),
+            kind=_choice(_get(m, "kind", ""), "kind", TRIAL_EVENTS),
+            step=_int(_get(m, "step", ""), "step", 0),
+            xy=_opt_xy(_get(m, "xy", ""), "xy"),
+            duration=_num(_get(m, "duration", ""), "duration", 0.0),
+        )
+
+
+MESSAGE_TYPES: tuple[type[Any], ...] = (
+    Skeleton,
+    Pointing,
+    Utterance,
+    Expression,
+    Scene,
+    Belief,
+    Action,
+    ArmCommand,
+    ArmState,
+    TrialControl,
+    TrialEvent,
+)
+BY_KEY: dict[str, type[Any]] = {t.KEY: t for t in MESSAGE_TYPES}
+
+
+def encode(msg: Message, header: Header) -> bytes:
+    body = msg.to_wire()
+    body.update(header.to_wire())
+    out: bytes = msgpack.packb(body, use_bin_type=True)
+    return out
+
+
+def decode(msg_type: type[M], data: bytes) -> tuple[Header, M]:
+    """Decode and validate; raises only MessageError."""
+    if len(data) > MAX_PAYLOAD:
+        raise MessageError("<payload>", f"{len(data)} bytes is over the {MAX_PAYLOAD}-byte limit")
+    try:
+        m = msgpack.unpackb(data, raw=False, strict_map_key=True)
+    except Exception as e:  # msgpack raises a zoo of exception types on bad bytes
+        raise MessageError("<payload>", f"not msgpack ({type(e).__name__})") from None
+    if not isinstance(m, dict):
+        raise MessageError("<payload>", f"expected a map, got {type(m).__name__}")
+    header = Header.from_wire(m)
+    try:
+        body: M = msg_type.from_wire(m)  # type: ignore[attr-defined]
+    except MessageError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError) as e:
+        raise MessageError("<payload>", f"malformed ({e})") from None
+    return header, body
+
+
+def from_plain(msg_type: type[M], m: Mapping[str, Any]) -> M:
+    """Build a message from a JSON-like map (what `placemate pub` reads), validated.
+
+    JSON has no bytes, so a belief's `probs` may be given as a list of numbers.
+    """
+    if msg_type is Belief and isinstance(m.get("probs"), list):
+        probs = [_num(p, f"probs[{i}]", 0.0, 1.0) for i, p in enumerate(_list(m["probs"], "probs", MAX_CELLS))]
+        m = {**m, "probs": np.asarray(probs, dtype="<f4").tobytes()}
+    try:
+        return msg_type.from_wire(m)  # type: ignore[attr-defined, no-any-return]
+    except MessageError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError) as e:
+        raise MessageError("<payload>", f"malformed ({e})") from None
+
+
+def to_plain(msg: Message) -> dict[str, Any]:
+    """A JSON-ready map of a message (bytes of a belief become a list of floats)."""
+    m = msg.to_wire()
+    if isinstance(msg, Belief):
+        m["probs"] = [float(p) for p in np.frombuffer(msg.probs, dtype="<f4")]
+    return m

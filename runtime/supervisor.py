@@ -1,0 +1,243 @@
+"""The supervisor: starts, watches, restarts and stops the processes of a deploy file.
+
+It hosts the bus's rendezvous router, starts each process as a child in its own
+process group, counts it started when its liveliness token appears, restarts it by
+its policy (never / on-failure / always, doubling delay, at most N restarts within a
+window, then `failed`), prefixes each child's output with its name on the console
+and copies it to `<run>/<name>.log`, and answers `ns/supervisor/status`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import msgpack
+
+from runtime.bus import STATUS_SUFFIX
+from runtime.config import ConfigError, Deploy, ProcessConfig, load_deploy
+from runtime.node import Node
+from runtime.process import setup_logging
+
+log = logging.getLogger("placemate.supervisor")
+POLL_S = 0.05
+
+
+@dataclass
+class Child:
+    """One supervised process and its restart bookkeeping."""
+
+    config: ProcessConfig
+    state: str = "pending"  # pending, starting, running, backoff, stopped, exited, failed
+    proc: subprocess.Popen[bytes] | None = None
+    started_at: float = 0.0
+    restarts: int = 0
+    consecutive: int = 0
+    restart_times: deque[float] = field(default_factory=deque)
+    next_start: float = 0.0
+    last_exit: int | None = None
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    def status(self) -> dict[str, Any]:
+        alive = self.proc is not None and self.proc.poll() is None
+        return {
+            "state": self.state,
+            "pid": self.proc.pid if alive and self.proc else None,
+            "restarts": self.restarts,
+            "uptime": round(time.monotonic() - self.started_at, 3) if alive else 0.0,
+            "last_exit": self.last_exit,
+        }
+
+
+class Supervisor:
+    def __init__(self, deploy_path: str, sets: Sequence[str], deploy: Deploy, run_dir: Path) -> None:
+        self.deploy_path = deploy_path
+        self.sets = list(sets)
+        self.deploy = deploy
+        self.run_dir = run_dir
+        self.children = {n: Child(c) for n, c in deploy.processes.items() if c.enabled}
+        self.node: Node | None = None
+        self._console_lock = threading.Lock()
+        self.stopping = False
+
+    # --- children ---
+
+    def _spawn(self, child: Child) -> None:
+        cmd = [sys.executable, "-m", "runtime.cli", "run", child.name, "--deploy", self.deploy_path,
+               "--run-dir", str(self.run_dir), "--parent-pid", str(os.getpid())]
+        for s in self.sets:
+            cmd += ["--set", s]
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        child.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                      stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+        child.started_at = time.monotonic()
+        child.state = "starting"
+        log.info("started %s (pid %d)", child.name, child.proc.pid)
+        assert child.proc.stdout is not None
+        threading.Thread(target=self._pump, args=(child.name, child.proc.stdout),
+                         name=f"out-{child.name}", daemon=True).start()
+
+    def _pump(self, name: str, stream: IO[bytes]) -> None:
+        with open(self.run_dir / f"{name}.log", "ab") as logfile:
+            for line in iter(stream.readline, b""):
+                logfile.write(line)
+                logfile.flush()
+                text = line.decode(errors="replace").rstrip()
+                with self._console_lock:
+                    print(f"[{name:<8}] {text}", flush=True)
+
+    def _on_alive(self, process: str, alive: bool) -> None:
+        child = self.children.get(process)
+        if child is None:
+            return
+        if alive and child.state == "starting":
+            child.state = "running"
+            log.info("%s is ready (%.2f s after start)", process, time.monotonic() - child.started_at)
+
+    def _poll(self) -> None:
+        now = time.monotonic()
+        for child in self.children.values():
+            if child.proc is not None and child.state in ("starting", "running"):
+                code = child.proc.poll()
+                if code is not None:
+                    self._exited(child, code, now)
+            elif child.state == "backoff" and now >= child.next_start and not self.stopping:
+                self._spawn(child)
+            if (child.state == "starting" and child.proc is not None
+                    and now - child.started_at > child.config.restart.ready_timeout):
+                log.error("%s did not become ready within %.0f s; killing it", child.name,
+                          child.config.restart.ready_timeout)
+                _kill_group(child.proc, signal.SIGKILL)
+
+    def _exited(self, child: Child, code: int, now: float) -> None:
+        child.last_exit = code
+        policy = child.config.restart
+        if self.stopping:
+            child.state = "stopped"
+            return
+        failed = code != 0
+        log.warning("%s exited with %s", child.name, _describe_exit(code))
+        if policy.restart == "never" or (policy.restart == "on-failure" and not failed):
+            child.state = "failed" if failed else "exited"
+            return
+        if now - child.started_at > policy.restart_window:
+            child.consecutive = 0
+        while child.restart_times and now - child.restart_times[0] > policy.restart_window:
+            child.restart_times.popleft()
+        if len(child.restart_times) >= policy.max_restarts:
+            child.state = "failed"
+            log.error("%s failed: %d restarts within %.0f s; giving up", child.name,
+                      policy.max_restarts, policy.restart_window)
+            return
+        delay = min(policy.restart_delay * (2 ** child.consecutive), policy.max_restart_delay)
+        child.consecutive += 1
+        child.restarts += 1
+        child.restart_times.append(now)
+        child.next_start = now + delay
+        child.state = "backoff"
+        log.info("restarting %s in %.2f s (restart %d)", child.name, delay, child.restarts)
+
+    def status(self) -> dict[str, Any]:
+        return {name: c.status() for name, c in list(self.children.items())}
+
+    def _status_payload(self) -> bytes:
+        data: bytes = msgpack.packb(self.status(), use_bin_type=True)
+        return data
+
+    # --- lifecycle ---
+
+    def run(self) -> int:
+        for child in self.children.values():
+            self._spawn(child)
+        # The session opens after the first children are spawned (they retry until the
+        # router is up); later restarts fork+exec at once, never touching zenoh in the child.
+        self.node = Node("supervisor", self.deploy.ns, self.deploy.bus.as_router())
+        node = self.node
+        node.watch_alive(self._on_alive)
+        node.queryable(STATUS_SUFFIX, self._status_payload)
+        node.every(POLL_S, self._poll)
+        node.declare_alive()
+        signal.signal(signal.SIGTERM, lambda *_: node.stop())
+        signal.signal(signal.SIGINT, lambda *_: node.stop())
+        log.info("supervising %s; run folder %s; bus %s", ", ".join(self.children),
+                 self.run_dir, ", ".join(self.deploy.bus.router_listen))
+        try:
+            node.run()
+        finally:
+            self.stop_all()
+            node.close()
+        return 0
+
+    def stop_all(self) -> None:
+        self.stopping = True
+        running = [c for c in self.children.values() if c.proc is not None and c.proc.poll() is None]
+        for c in running:
+            assert c.proc is not None
+            _kill_group(c.proc, signal.SIGTERM)
+        for c in running:
+            assert c.proc is not None
+            try:
+                c.proc.wait(timeout=c.config.restart.stop_timeout)
+            except subprocess.TimeoutExpired:
+                log.warning("%s did not stop within %.1f s; killing it", c.name,
+                            c.config.restart.stop_timeout)
+                _kill_group(c.proc, signal.SIGKILL)
+                c.proc.wait(timeout=5)
+            c.state = "stopped"
+        log.info("all processes stopped")
+
+
+def _kill_group(proc: subprocess.Popen[bytes], sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, sig)
+
+
+def _describe_exit(code: int) -> str:
+    if code < 0:
+        return f"signal {signal.Signals(-code).name}"
+    return f"code {code}"
+
+
+def default_run_dir() -> Path:
+    return Path(".placemate") / "runs" / time.strftime("%Y%m%d-%H%M%S")
+
+
+def up(deploy_path: str, sets: Sequence[str], run_dir: str = "") -> int:
+    setup_logging("supervisor")
+    try:
+        deploy = load_deploy(deploy_path, sets)
+    except ConfigError as e:
+        log.error("bad deploy file %s: %s", deploy_path, e)
+        return 2
+    rdir = Path(run_dir) if run_dir else default_run_dir()
+    rdir.mkdir(parents=True, exist_ok=True)
+    return Supervisor(deploy_path, sets, deploy, rdir).run()
+
+
+def query_status(node: Node, timeout: float = 3.0) -> dict[str, Any] | None:
+    """The supervisor's status merged with each process's own stats (rejected counts)."""
+    replies = node.query(STATUS_SUFFIX, timeout=timeout)
+    if not replies:
+        return None
+    status: dict[str, Any] = msgpack.unpackb(replies[0][1], raw=False)
+    prefix = f"{node.ns}/stats/"
+    for key, data in node.query("stats/*", timeout=timeout):
+        name = key[len(prefix):]
+        if name in status:
+            with contextlib.suppress(Exception):
+                status[name].update(msgpack.unpackb(data, raw=False))
+    return status

@@ -1,0 +1,252 @@
+"""Real processes on a real zenoh bus, isolated per test.
+
+A `System` picks a free loopback port and a unique namespace, writes a deploy file,
+starts processes (`placemate run NAME`) or the supervisor (`placemate up`) as
+subprocesses in their own process groups, and only then opens the test's own zenoh
+session. Everything is waited on with deadlines (liveliness tokens, messages), never
+with sleeps; `close()` kills every group it started.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import msgpack
+
+from runtime.bus import BusConfig
+from runtime.messages import Header, Message
+from runtime.node import Node
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def to_toml(d: dict[str, Any], prefix: str = "") -> str:
+    """A small TOML writer for the deploy dicts tests build (tables, arrays, scalars)."""
+    lines: list[str] = []
+    tables: list[tuple[str, dict[str, Any]]] = []
+    arrays_of_tables: list[tuple[str, list[dict[str, Any]]]] = []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            tables.append((k, v))
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            arrays_of_tables.append((k, v))
+        else:
+            lines.append(f"{k} = {json.dumps(v)}")
+    out = "\n".join(lines) + ("\n" if lines else "")
+    for k, v in tables:
+        name = f"{prefix}{k}"
+        out += f"\n[{name}]\n" + to_toml(v, f"{name}.")
+    for k, items in arrays_of_tables:
+        for item in items:
+            out += f"\n[[{prefix}{k}]]\n" + to_toml(item, f"{prefix}{k}.")
+    return out
+
+
+class Inbox:
+    """Messages of one type as they arrive, for `get` with a predicate and a deadline."""
+
+    def __init__(self) -> None:
+        self.items: list[tuple[Any, Header]] = []
+        self._cond = threading.Condition()
+
+    def put(self, msg: Any, header: Header) -> None:
+        with self._cond:
+            self.items.append((msg, header))
+            self._cond.notify_all()
+
+    def get(self, pred: Callable[[Any], bool] = lambda m: True, timeout: float = 10.0,
+            start: int = 0) -> Any:
+        """The first message from index `start` on that satisfies `pred`."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            i = start
+            while True:
+                while i < len(self.items):
+                    if pred(self.items[i][0]):
+                        return self.items[i][0]
+                    i += 1
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"no matching message within {timeout} s "
+                                       f"({len(self.items)} received)")
+                self._cond.wait(left)
+
+    def __len__(self) -> int:
+        with self._cond:
+            return len(self.items)
+
+
+class System:
+    """A deploy file, the processes started from it, and the test's own bus node."""
+
+    def __init__(self, tmp: Path, deploy: dict[str, Any] | None = None) -> None:
+        self.tmp = tmp
+        self.port = free_port()
+        self.ns = f"placemate/test-{uuid.uuid4().hex[:10]}"
+        endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.deploy: dict[str, Any] = {
+            "bus": {"connect": [endpoint], "router_listen": [endpoint]},
+            "robot": {"namespace": self.ns},
+            "processes": {},
+        }
+        for k, v in (deploy or {}).items():
+            if isinstance(v, dict) and k in self.deploy:
+                self.deploy[k].update(v)
+            else:
+                self.deploy[k] = v
+        self.path = tmp / "deploy.toml"
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.logs: dict[str, Path] = {}
+        self.node: Node | None = None
+        self._thread: threading.Thread | None = None
+        self._alive: dict[str, bool] = {}
+        self._alive_cond = threading.Condition()
+        self.run_dir = tmp / "run"
+        self.supervised = False
+
+    def write(self) -> Path:
+        self.path.write_text(to_toml(self.deploy))
+        return self.path
+
+    def _spawn(self, label: str, args: list[str]) -> subprocess.Popen[bytes]:
+        self.write()
+        log = self.tmp / f"{label}.log"
+        self.logs[label] = log
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        with open(log, "ab") as out:
+            p = subprocess.Popen(
+                [sys.executable, "-m", "runtime.cli", *args],
+                stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                start_new_session=True, cwd=REPO, env=env,
+            )
+        self.procs[label] = p
+        return p
+
+    def start(self, name: str, *sets: str) -> subprocess.Popen[bytes]:
+        """Start one process directly (no supervisor); the test's node is the router."""
+        args = ["run", name, "--deploy", str(self.path), "--run-dir", str(self.run_dir)]
+        for s in sets:
+            args += ["--set", s]
+        return self._spawn(name, args)
+
+    def up(self, *sets: str) -> subprocess.Popen[bytes]:
+        """Start the supervisor; it hosts the router and the test's node joins as a peer."""
+        self.supervised = True
+        args = ["up", str(self.path), "--run-dir", str(self.run_dir)]
+        for s in sets:
+            args += ["--set", s]
+        return self._spawn("supervisor", args)
+
+    def open(self) -> Node:
+        """Open the test's node (after the processes are started) and run its loop."""
+        bus = BusConfig(connect=tuple(self.deploy["bus"]["connect"]),
+                        router_listen=tuple(self.deploy["bus"]["router_listen"]))
+        self.node = Node("test", self.ns, bus if self.supervised else bus.as_router())
+        self.node.watch_alive(self._on_alive)
+        self._thread = threading.Thread(target=self.node.run, name="test-node", daemon=True)
+        self._thread.start()
+        if self.supervised:
+            self.wait_alive("supervisor")
+        return self.node
+
+    def _on_alive(self, process: str, alive: bool) -> None:
+        with self._alive_cond:
+            self._alive[process] = alive
+            self._alive_cond.notify_all()
+
+    def wait_alive(self, name: str, alive: bool = True, timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        with self._alive_cond:
+            while self._alive.get(name, False) != alive:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"{name} not {'alive' if alive else 'gone'} within "
+                                       f"{timeout} s; log:\n{self.log_tail(name)}")
+                self._alive_cond.wait(left)
+
+    def alive(self, name: str) -> bool:
+        with self._alive_cond:
+            return self._alive.get(name, False)
+
+    def inbox(self, msg_type: type[Any], suffix: str | None = None) -> Inbox:
+        assert self.node is not None, "open() the system first"
+        box = Inbox()
+        self.node.subscribe(msg_type, box.put, suffix=suffix)
+        return box
+
+    def publish(self, msg: Message) -> None:
+        assert self.node is not None
+        node = self.node
+        node.post(lambda: node.publish(msg))
+
+    def publish_raw(self, suffix: str, payload: bytes) -> None:
+        assert self.node is not None
+        node = self.node
+        node.post(lambda: node.publish_raw(suffix, payload))
+
+    def stats(self, process: str, timeout: float = 5.0) -> dict[str, Any]:
+        assert self.node is not None
+        for _, data in self.node.query(f"stats/{process}", timeout=timeout):
+            out: dict[str, Any] = msgpack.unpackb(data, raw=False)
+            return out
+        raise TimeoutError(f"no stats from {process}")
+
+    def log_tail(self, name: str, lines: int = 40) -> str:
+        log = self.logs.get(name)
+        if log is None or not log.exists():
+            return "(no log)"
+        return "\n".join(log.read_text(errors="replace").splitlines()[-lines:])
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        p = self.procs[name]
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, sig)
+
+    def close(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGTERM)
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=5)
+            # Children of the supervisor live in their own groups; make sure none is left.
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p.pid, signal.SIGKILL)
+        if self.node is not None:
+            self.node.close()
+            if self._thread is not None:
+                self._thread.join(timeout=5)
+        for name in self.logs:
+            print(f"--- {name} log (tail) ---\n{self.log_tail(name)}")
+
+
+@contextlib.contextmanager
+def system(tmp: Path, deploy: dict[str, Any] | None = None) -> Iterator[System]:
+    s = System(tmp, deploy)
+    try:
+        yield s
+    finally:
+        s.close()

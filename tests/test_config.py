@@ -1,0 +1,96 @@
+"""Deploy files: validation names the bad key and what is allowed; --set overrides any key."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from runtime.config import ConfigError, load_deploy, parse_deploy
+from tests.harness import REPO
+
+GOOD = """
+[bus]
+connect = ["tcp/127.0.0.1:7999"]
+router_listen = ["tcp/127.0.0.1:7999"]
+
+[robot]
+name = "baxter"
+
+[processes.testnode]
+restart = "always"
+max_restarts = 3
+echo = false
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "deploy.toml"
+    p.write_text(text)
+    return p
+
+
+def test_good_file_loads(tmp_path: Path) -> None:
+    d = load_deploy(write(tmp_path, GOOD))
+    assert d.ns == "placemate/baxter"
+    node = d.processes["testnode"]
+    assert node.restart.restart == "always" and node.restart.max_restarts == 3
+    assert node.options.echo is False
+    assert d.table.grid == (9, 15) and d.bus.multicast is False
+
+
+@pytest.mark.parametrize(
+    ("raw", "key", "hint"),
+    [
+        ({"bus": {"mdoe": "peer"}}, "bus.mdoe", "allowed here"),
+        ({"bus": {"mode": "satellite"}}, "bus", "peer, client, router"),
+        ({"bus": {"multicast": "yes"}}, "bus.multicast", "true or false"),
+        ({"table": {"grid": [9]}}, "table.grid", "2 items"),
+        ({"table": {"size": [1.0, -1.0]}}, "table.size", "positive"),
+        ({"processes": {"testnode": {"restart": "sometimes"}}}, "restart", "on-failure"),
+        ({"processes": {"testnode": {"colour": 3}}}, "processes.testnode.colour", "allowed here"),
+        ({"processes": {"testnode": {"driver": "x"}}}, "processes.testnode.driver", "no drivers"),
+        ({"processes": {"gripperd": {}}}, "processes.gripperd", "known:"),
+        ({"sensors": {}}, "sensors", "allowed: bus"),
+        ({"processes": {"testnode": {"max_restarts": 2.5}}}, "processes.testnode.max_restarts",
+         "integer"),
+    ],
+)
+def test_bad_keys_are_named(raw: dict[str, object], key: str, hint: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        parse_deploy(raw)
+    assert e.value.key == key
+    assert hint in str(e.value)
+
+
+def test_set_overrides_any_key(tmp_path: Path) -> None:
+    p = write(tmp_path, GOOD)
+    d = load_deploy(p, ["processes.testnode.echo=true", "robot.name=pr2", "table.grid=[4, 5]"])
+    assert d.processes["testnode"].options.echo is True
+    assert d.ns == "placemate/pr2"
+    assert d.table.grid == (4, 5)
+
+
+def run_check(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "runtime.cli", "check", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_check_command_exit_codes(tmp_path: Path) -> None:
+    p = write(tmp_path, GOOD)
+    ok = run_check(str(p))
+    assert ok.returncode == 0, ok.stderr
+    bad = run_check(str(p), "--set", "processes.testnode.restart=sometimes")
+    assert bad.returncode == 2
+    assert "restart" in bad.stderr and "on-failure" in bad.stderr
+    broken = write(tmp_path, GOOD + "\n[processes.testnode.oops\n")
+    res = run_check(str(broken))
+    assert res.returncode == 2 and "not valid TOML" in res.stderr
+
+
+def test_shipped_deploy_files_check() -> None:
+    for p in sorted((REPO / "deploy").glob("*.toml")):
+        res = run_check(str(p))
+        assert res.returncode == 0, f"{p.name}: {res.stderr}"

@@ -1,0 +1,128 @@
+"""The wire contract: every message round-trips, and nothing but MessageError escapes decode."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from runtime.messages import (
+    BY_KEY,
+    MESSAGE_TYPES,
+    ArmCommand,
+    Header,
+    MessageError,
+    Pointing,
+    decode,
+    encode,
+    from_plain,
+    to_plain,
+)
+from tests.samples import SAMPLES
+
+HEADER = Header(stamp=1700000000.5, src="test", seq=4)
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_round_trip(msg: object) -> None:
+    header, back = decode(type(msg), encode(msg, HEADER))  # type: ignore[arg-type]
+    assert back == msg
+    assert header == HEADER
+
+
+def test_every_type_has_a_sample_and_a_key() -> None:
+    assert {type(m) for m in SAMPLES} == set(MESSAGE_TYPES)
+    assert set(BY_KEY) == {t.KEY for t in MESSAGE_TYPES}
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_plain_round_trip(msg: object) -> None:
+    assert from_plain(type(msg), to_plain(msg)) == msg  # type: ignore[arg-type]
+
+
+def _wire(msg: object, **changes: object) -> bytes:
+    m = {**msg.to_wire(), **HEADER.to_wire(), **changes}  # type: ignore[attr-defined]
+    return bytes(msgpack.packb(m, use_bin_type=True))
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"confidence": math.nan}, "confidence"),
+        ({"confidence": 1.5}, "confidence"),
+        ({"target": [0.1, math.inf]}, "target[1]"),
+        ({"target": [0.1]}, "target"),
+        ({"arm": "middle"}, "arm"),
+        ({"arm": 3}, "arm"),
+        ({"seq": -1}, "seq"),
+        ({"v": 2}, "v"),
+        ({"stamp": "now"}, "stamp"),
+    ],
+)
+def test_bad_fields_are_named(change: dict[str, object], field: str) -> None:
+    msg = Pointing(arm="left", origin=(1.0, 0.0, 0.5), target=(0.2, 0.3), confidence=0.5)
+    with pytest.raises(MessageError) as e:
+        decode(Pointing, _wire(msg, **change))
+    assert e.value.field == field
+
+
+def test_missing_field_is_named() -> None:
+    m = {**HEADER.to_wire(), "id": 1, "kind": "hover"}
+    with pytest.raises(MessageError) as e:
+        decode(ArmCommand, bytes(msgpack.packb(m)))
+    assert e.value.field == "xy"
+
+
+def test_hover_without_a_point_is_rejected() -> None:
+    with pytest.raises(MessageError) as e:
+        decode(ArmCommand, _wire(ArmCommand(1, "home", None), kind="hover"))
+    assert e.value.field == "xy"
+
+
+def test_oversized_payload_is_rejected() -> None:
+    with pytest.raises(MessageError):
+        decode(ArmCommand, b"\x00" * (2 << 20))
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.binary(max_size=512), t=st.sampled_from(MESSAGE_TYPES))
+def test_random_bytes_raise_only_message_error(data: bytes, t: type) -> None:
+    with contextlib.suppress(MessageError):
+        decode(t, data)
+
+
+plain = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), 2**63 - 1) | st.floats() | st.text(max_size=8)
+    | st.binary(max_size=8),
+    lambda children: st.lists(children, max_size=4)
+    | st.dictionaries(st.text(max_size=8), children, max_size=4),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(body=st.dictionaries(st.sampled_from(
+    ["v", "stamp", "src", "seq", "user", "joints", "confidence", "arm", "origin", "target",
+     "text", "affirm", "refs", "table", "objects", "held", "trial", "step", "shape", "probs",
+     "argmax", "p_max", "entropy", "confusion", "committed", "kind", "cell", "xy", "question",
+     "id", "ee", "holding", "busy", "last_id", "last_ok", "error", "cmd", "config", "task",
+     "scenario", "duration", "start", "end"]), plain, max_size=12),
+    t=st.sampled_from(MESSAGE_TYPES))
+def test_random_maps_raise_only_message_error(body: dict[str, object], t: type) -> None:
+    with contextlib.suppress(MessageError):
+        decode(t, bytes(msgpack.packb({**HEADER.to_wire(), **body}, use_bin_type=True)))
+
+
+@settings(max_examples=200, deadline=None)
+@given(sample=st.sampled_from(SAMPLES), key=st.text(max_size=10), value=plain)
+def test_one_corrupted_field_raises_only_message_error(sample: object, key: str, value: object) -> None:
+    m = {**sample.to_wire(), **HEADER.to_wire()}  # type: ignore[attr-defined]
+    if m:
+        k = key if key in m else sorted(m)[len(key) % len(m)]
+        m[k] = value
+    with contextlib.suppress(MessageError):
+        decode(type(sample), bytes(msgpack.packb(m, use_bin_type=True)))  # type: ignore[arg-type]
