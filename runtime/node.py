@@ -50,7 +50,11 @@ class Node:
         self.name = name
         self.ns = ns
         self.session = busmod.open_session(bus)
-        self._events: queue.Queue[Callable[[], None]] = queue.Queue(QUEUE_DEPTH)
+        # SimpleQueue is C-implemented: a hand-off costs a few microseconds. Its depth is
+        # bounded by counting, so a flood from the network drops instead of growing memory.
+        self._events: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self._pending = 0
+        self._pending_lock = threading.Lock()
         self._timers: list[_Timer] = []
         self._order = itertools.count()
         self._stop = threading.Event()
@@ -83,10 +87,10 @@ class Node:
         self._seq += 1
         return h
 
-    def publish(self, msg: Message) -> Header:
-        """Encode and put a message on its key; returns the header it carried."""
+    def publish(self, msg: Message, *, suffix: str | None = None) -> Header:
+        """Encode and put a message on its key (or `suffix`); returns the header it carried."""
         h = self.header()
-        self._publisher(msg.KEY).put(encode(msg, h))
+        self._publisher(msg.KEY if suffix is None else suffix).put(encode(msg, h))
         return h
 
     def publish_raw(self, suffix: str, payload: bytes) -> None:
@@ -112,7 +116,7 @@ class Node:
             data = busmod.payload_bytes(sample)
             self._enqueue(lambda: deliver(data))
 
-        sub = self.session.declare_subscriber(busmod.key(self.ns, key_suffix), on_sample)
+        sub = self.session.declare_subscriber(busmod.key(self.ns, key_suffix), _direct(on_sample))
         self._undeclare.append(sub)
 
     def subscribe_raw(self, key_expr: str, handler: Callable[[str, bytes], None]) -> None:
@@ -123,7 +127,7 @@ class Node:
             data = busmod.payload_bytes(sample)
             self._enqueue(lambda: handler(k, data))
 
-        self._undeclare.append(self.session.declare_subscriber(busmod.key(self.ns, key_expr), on_sample))
+        self._undeclare.append(self.session.declare_subscriber(busmod.key(self.ns, key_expr), _direct(on_sample)))
 
     def reject(self, kind: str, src: str, reason: str) -> None:
         """Count a rejected message; log the first of each source and kind."""
@@ -133,13 +137,17 @@ class Node:
         self.rejected[k] += 1
 
     def _enqueue(self, fn: Callable[[], None]) -> None:
-        try:
-            self._events.put_nowait(fn)
-        except queue.Full:
-            self.dropped += 1
+        with self._pending_lock:
+            if self._pending >= QUEUE_DEPTH:
+                self.dropped += 1
+                return
+            self._pending += 1
+        self._events.put(fn)
 
     def post(self, fn: Callable[[], None]) -> None:
-        """Run `fn` on the loop thread (thread-safe; from drivers' threads)."""
+        """Run `fn` on the loop thread (thread-safe; from drivers' threads); never dropped."""
+        with self._pending_lock:
+            self._pending += 1
         self._events.put(fn)
 
     # --- liveliness, queryables, queries ---
@@ -233,6 +241,8 @@ class Node:
                 fn = self._events.get(timeout=wait)
             except queue.Empty:
                 continue
+            with self._pending_lock:
+                self._pending -= 1
             fn()
 
     def stop(self) -> None:
@@ -254,7 +264,13 @@ class Node:
             self._token.undeclare()
         for p in self._publishers.values():
             p.undeclare()
-        self.session.close()  # type: ignore[no-untyped-call]
+        self.session.close()
+
+
+def _direct(fn: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback[zenoh.Sample]:
+    """Run `fn` on zenoh's receiving thread. Ours only copy the payload onto the loop's
+    queue (never blocking), which saves the extra Python thread hop of zenoh's default."""
+    return zenoh.handlers.Callback(fn, indirect=False)
 
 
 def _source_of(data: bytes) -> str:
