@@ -515,6 +515,8 @@ class ArmState:
     last_id: int | None
     last_ok: bool
     error: str | None
+    target: tuple[float, float] | None = None
+    placed: tuple[float, float] | None = None
     KEY: ClassVar[str] = "arm/state"
 
     def to_wire(self) -> dict[str, Any]:
@@ -526,6 +528,8 @@ class ArmState:
             "last_id": self.last_id,
             "last_ok": self.last_ok,
             "error": self.error,
+            "target": None if self.target is None else list(self.target),
+            "placed": None if self.placed is None else list(self.placed),
         }
 
     @classmethod
@@ -544,6 +548,10 @@ class ArmState:
             last_id=None if last_id is None else _int(last_id, "last_id", 0),
             last_ok=_bool(_get(m, "last_ok", ""), "last_ok"),
             error=_opt_str(_get(m, "error", ""), "error"),
+            # optional: the xy the last hover/place used (after safer actions) and where the
+            # placed object came to rest
+            target=_opt_xy(m.get("target"), "target"),
+            placed=_opt_xy(m.get("placed"), "placed"),
         )
 
 

@@ -16,18 +16,19 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
-import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import msgpack
 
 from runtime.bus import BusConfig
-from runtime.messages import Header, Message
+from runtime.client import Client, Inbox
+from runtime.messages import Message
 from runtime.node import Node
+
+__all__ = ["REPO", "Inbox", "System", "free_port", "system", "to_toml"]
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -60,40 +61,6 @@ def to_toml(d: dict[str, Any], prefix: str = "") -> str:
     return out
 
 
-class Inbox:
-    """Messages of one type as they arrive, for `get` with a predicate and a deadline."""
-
-    def __init__(self) -> None:
-        self.items: list[tuple[Any, Header]] = []
-        self._cond = threading.Condition()
-
-    def put(self, msg: Any, header: Header) -> None:
-        with self._cond:
-            self.items.append((msg, header))
-            self._cond.notify_all()
-
-    def get(self, pred: Callable[[Any], bool] = lambda m: True, timeout: float = 10.0,
-            start: int = 0) -> Any:
-        """The first message from index `start` on that satisfies `pred`."""
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            i = start
-            while True:
-                while i < len(self.items):
-                    if pred(self.items[i][0]):
-                        return self.items[i][0]
-                    i += 1
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise TimeoutError(f"no matching message within {timeout} s "
-                                       f"({len(self.items)} received)")
-                self._cond.wait(left)
-
-    def __len__(self) -> int:
-        with self._cond:
-            return len(self.items)
-
-
 class System:
     """A deploy file, the processes started from it, and the test's own bus node."""
 
@@ -116,9 +83,7 @@ class System:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.logs: dict[str, Path] = {}
         self.node: Node | None = None
-        self._thread: threading.Thread | None = None
-        self._alive: dict[str, bool] = {}
-        self._alive_cond = threading.Condition()
+        self.client: Client | None = None
         self.run_dir = tmp / "run"
         self.supervised = False
 
@@ -159,48 +124,32 @@ class System:
         """Open the test's node (after the processes are started) and run its loop."""
         bus = BusConfig(connect=tuple(self.deploy["bus"]["connect"]),
                         router_listen=tuple(self.deploy["bus"]["router_listen"]))
-        self.node = Node("test", self.ns, bus if self.supervised else bus.as_router())
-        self.node.watch_alive(self._on_alive)
-        self._thread = threading.Thread(target=self.node.run, name="test-node", daemon=True)
-        self._thread.start()
+        self.client = Client("test", self.ns, bus if self.supervised else bus.as_router())
+        self.node = self.client.node
         if self.supervised:
             self.wait_alive("supervisor")
         return self.node
 
-    def _on_alive(self, process: str, alive: bool) -> None:
-        with self._alive_cond:
-            self._alive[process] = alive
-            self._alive_cond.notify_all()
+    def _client(self) -> Client:
+        assert self.client is not None, "open() the system first"
+        return self.client
 
     def wait_alive(self, name: str, alive: bool = True, timeout: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout
-        with self._alive_cond:
-            while self._alive.get(name, False) != alive:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise TimeoutError(f"{name} not {'alive' if alive else 'gone'} within "
-                                       f"{timeout} s; log:\n{self.log_tail(name)}")
-                self._alive_cond.wait(left)
+        label = "supervisor" if self.supervised else name
+        self._client().wait_alive([name], alive, timeout,
+                                  describe=lambda n: f"; log:\n{self.log_tail(label)}")
 
     def alive(self, name: str) -> bool:
-        with self._alive_cond:
-            return self._alive.get(name, False)
+        return self._client().alive(name)
 
-    def inbox(self, msg_type: type[Any], suffix: str | None = None) -> Inbox:
-        assert self.node is not None, "open() the system first"
-        box = Inbox()
-        self.node.subscribe(msg_type, box.put, suffix=suffix)
-        return box
+    def inbox(self, msg_type: type[Any], suffix: str | None = None) -> Inbox[Any]:
+        return self._client().inbox(msg_type, suffix)
 
     def publish(self, msg: Message) -> None:
-        assert self.node is not None
-        node = self.node
-        node.post(lambda: node.publish(msg))
+        self._client().publish(msg)
 
     def publish_raw(self, suffix: str, payload: bytes) -> None:
-        assert self.node is not None
-        node = self.node
-        node.post(lambda: node.publish_raw(suffix, payload))
+        self._client().publish_raw(suffix, payload)
 
     def stats(self, process: str, timeout: float = 5.0) -> dict[str, Any]:
         assert self.node is not None
@@ -235,10 +184,8 @@ class System:
             # Children of the supervisor live in their own groups; make sure none is left.
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(p.pid, signal.SIGKILL)
-        if self.node is not None:
-            self.node.close()
-            if self._thread is not None:
-                self._thread.join(timeout=5)
+        if self.client is not None:
+            self.client.close()
         for name in self.logs:
             print(f"--- {name} log (tail) ---\n{self.log_tail(name)}")
 

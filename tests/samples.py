@@ -45,7 +45,7 @@ SAMPLES = [
     ArmCommand(id=7, kind="place", xy=(0.5, 0.9)),
     ArmCommand(id=8, kind="home", xy=None),
     ArmState(joints={"left_s0": 0.1, "left_e1": 1.2}, ee=(0.5, 0.9, 0.2), holding=True,
-             busy=False, last_id=7, last_ok=True, error=None),
+             busy=False, last_id=7, last_ok=True, error=None, target=(0.5, 0.88), placed=(0.51, 0.9)),
     TrialControl(cmd="start", trial=3, config="GYR-HF", task="complex",
                  scenario=Scenario(goals=(Goal((0.4, 0.6), 0), Goal((0.7, 1.2), 4)), seed=11,
                                    person={"p_point": 0.9})),

@@ -126,3 +126,16 @@ def test_one_corrupted_field_raises_only_message_error(sample: object, key: str,
         m[k] = value
     with contextlib.suppress(MessageError):
         decode(type(sample), bytes(msgpack.packb(m, use_bin_type=True)))  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_docs_describe_every_key_and_field(msg: object) -> None:
+    """docs/messages.md stays in step with the wire: every key and field is documented."""
+    from tests.harness import REPO
+
+    doc = (REPO / "docs" / "messages.md").read_text()
+    key = type(msg).KEY  # type: ignore[attr-defined]
+    assert f"`{key}`" in doc
+    section = doc.split(f"### `{key}`", 1)[1].split("\n### ", 1)[0]
+    for field_name in msg.to_wire():  # type: ignore[attr-defined]
+        assert f"`{field_name}`" in section, f"{key}: field {field_name} undocumented"
