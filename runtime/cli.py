@@ -265,6 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mcap")
     p.add_argument("--speed", type=float, default=1.0)
     p.add_argument("--only", action="append", default=[], help="replay only these keys")
+    p.add_argument("--wait-for", action="append", default=[], metavar="PROCESS",
+                   help="wait for this process's liveliness before replaying")
     _deploy_args(p, positional=False)
     p = add("export", cmd_export, "write an MCAP recording as JSON lines")
     p.add_argument("mcap")
