@@ -1,0 +1,153 @@
+"""The face process: the heat map of the belief and the robot's face, on a display.
+
+Subscribes to `planner/belief`, `planner/action`, `scene`, `arm/state`, `trial/control`
+and `trial/event`; draws a screen (see `processes.face.compose`) and hands it to the
+display driver. A live display (web) gets the latest screen whenever anything shown
+changed, drawn once per burst of messages; a recording (file) gets one screen per
+belief and one per trial event (so the pleased face after a placement is recorded).
+At start the scene is asked of the planner's queryable, so a restarted face process
+draws the right table at once; until an answer it uses the deploy file's.
+"""
+
+from __future__ import annotations
+
+import functools
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from drivers.display import FileDisplayConfig, WebDisplayConfig
+from runtime.messages import (
+    Action,
+    ArmState,
+    Belief,
+    Header,
+    MessageError,
+    Scene,
+    SceneObject,
+    TrialControl,
+    TrialEvent,
+    decode,
+)
+from runtime.process import Context, ProcessSpec, Stop
+
+FRAME_PERIOD_S = 1.0 / 30.0
+MODES = ("none", "H", "HF")
+SCENE_QUERY_TIMEOUT_S = 2.0
+
+
+@dataclass(frozen=True)
+class FaceOptions:
+    """`initial`: what to show before the first trial names its configuration ("HF" heat
+    map and face, "H" heat map, "none"); `transition_s`: how long a change of emotion
+    takes; `warm`: draw the whole face library at start."""
+
+    initial: str = "HF"
+    transition_s: float = 0.3
+    warm: bool = True
+
+    def __post_init__(self) -> None:
+        if self.initial not in MODES:
+            raise ValueError(f"initial: must be one of {', '.join(MODES)}; got {self.initial!r}")
+        if not 0.0 <= self.transition_s <= 5.0:
+            raise ValueError(f"transition_s: must be 0..5 seconds; got {self.transition_s}")
+
+
+def deploy_scene(ctx: Context) -> Scene:
+    table, scene = ctx.deploy.table, ctx.deploy.scene
+    return Scene(size=table.size, grid=table.grid,
+                 objects=tuple(SceneObject(o.name, o.xy) for o in scene.objects), held=scene.held)
+
+
+def start(ctx: Context) -> Stop | None:
+    from drivers.display import make_display
+    from processes.face.belief import BeliefError
+    from processes.face.compose import Composer
+    from processes.face.state import DisplayState
+
+    options: FaceOptions = ctx.options
+    node = ctx.node
+    composer = Composer(transition_s=options.transition_s)
+    if options.warm:
+        composer.warm()
+    display = make_display(ctx.driver, run_dir=ctx.run_dir, name=ctx.name, log=ctx.log)
+    state = DisplayState(deploy_scene(ctx), mode=options.initial)
+    pending = False
+    animation: object | None = None
+
+    def draw() -> None:
+        nonlocal pending, animation
+        pending = False
+        frame, animating = composer.render(state, time.monotonic())
+        display.show(frame, state.status())
+        if animating and not display.every_frame and animation is None:
+            animation = node.after(FRAME_PERIOD_S, animate)
+
+    def animate() -> None:
+        nonlocal animation
+        animation = None
+        draw()
+
+    def changed() -> None:
+        """Draw once the messages already queued are applied (one screen per burst)."""
+        nonlocal pending
+        if display.every_frame or pending:
+            return
+        pending = True
+        node.post(draw)
+
+    def on_belief(msg: Belief, header: Header) -> None:
+        try:
+            state.on_belief(msg)
+        except BeliefError as e:
+            node.reject(Belief.KEY, header.src, str(e))
+            return
+        if display.every_frame:
+            draw()
+        else:
+            changed()
+
+    def on(update: Callable[[Any], bool], record: bool = False) -> Callable[[Any, Header], None]:
+        """A handler applying `update`; a recording also gets a screen for it if `record`."""
+        def handler(msg: Any, header: Header) -> None:
+            if update(msg):
+                if record and display.every_frame:
+                    draw()
+                else:
+                    changed()
+        return handler
+
+    node.subscribe(Belief, on_belief)
+    node.subscribe(Scene, on(state.on_scene))
+    node.subscribe(ArmState, on(state.on_arm_state))
+    node.subscribe(Action, on(state.on_action))
+    node.subscribe(TrialControl, on(state.on_control))
+    node.subscribe(TrialEvent, on(state.on_event, record=True))
+
+    def ask_scene() -> None:
+        for _, data in node.query(Scene.KEY, timeout=SCENE_QUERY_TIMEOUT_S):
+            try:
+                _, scene = decode(Scene, data)
+            except MessageError as e:
+                node.post(functools.partial(node.reject, Scene.KEY, "queryable", str(e)))
+                continue
+            node.post(functools.partial(apply_scene, scene))
+            return
+
+    def apply_scene(scene: Scene) -> None:
+        if state.on_scene(scene):
+            changed()
+
+    threading.Thread(target=ask_scene, name="face-scene-query", daemon=True).start()
+    if not display.every_frame:
+        changed()
+    return display.close
+
+
+SPEC = ProcessSpec(
+    options=FaceOptions,
+    drivers={"web": WebDisplayConfig, "file": FileDisplayConfig},
+    start=start,
+)
