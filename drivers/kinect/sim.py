@@ -1,0 +1,265 @@
+"""The `sim` Kinect: the simulated person's skeleton at the table (DESIGN §6).
+
+The person stands across the table from the robot, facing it (facing -x in the table frame,
+so the person's right is +y). At rest both arms hang with the forearms a little forward.
+In each step of a trial the person may point (`SimulatedPerson.pointing(step)`): the arm
+on the chosen side rises, straight, with its shoulder->hand ray through the target plus a
+frame-to-frame angular jitter, and the upper body leans toward targets close to the
+person (nobody points at their own feet with a hanging arm). Between targets the arm
+returns to rest. Joints get sensor noise and are delivered in the Kinect frame through
+the inverse of the configured extrinsic.
+
+The step in force follows the planner: step 0 from the trial's start, step k + 1 after the
+action of step k (the person answers the robot's last action); a place or a stop ends
+the trial and the person rests.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from drivers.kinect import OPENNI_FRAME, KinectFrame, SimKinectConfig
+from processes.tracking.geometry import Extrinsic, Vec3, elevation_deg, norm, sub
+from runtime.config import TableConfig
+from runtime.messages import Action, TrialControl
+
+RAISE_TIME = 0.4  # seconds from rest to a full point, and back
+MIN_LIFT = -45.0  # degrees: the person leans until the pointing arm is at least this far up
+MAX_LEAN = 35.0  # degrees
+REST_FOREARM = 15.0  # degrees forward of hanging
+
+if TYPE_CHECKING:
+    from drivers.person import SimulatedPerson
+
+
+@dataclass(frozen=True)
+class Body:
+    """Joint heights and lengths scaled from the standing height (anthropometric ratios)."""
+
+    height: float
+    table_height: float
+
+    def z(self, fraction: float) -> float:
+        """Height above the table top of a point at `fraction` of the standing height."""
+        return fraction * self.height - self.table_height
+
+    @property
+    def scale(self) -> float:
+        return self.height / 1.75
+
+    @property
+    def upper_arm(self) -> float:
+        return 0.30 * self.scale
+
+    @property
+    def forearm(self) -> float:  # elbow to the palm, where the tracker's hand joint sits
+        return 0.30 * self.scale
+
+
+def _add(a: Sequence[float], b: Sequence[float], k: float = 1.0) -> Vec3:
+    return (a[0] + k * b[0], a[1] + k * b[1], a[2] + k * b[2])
+
+
+def _unit(v: Sequence[float]) -> Vec3:
+    n = norm(v)
+    return (v[0] / n, v[1] / n, v[2] / n)
+
+
+def _lean(p: Vec3, hip: Vec3, lean_deg: float) -> Vec3:
+    """Rotate an upper-body point about the hip axis (parallel to y), toward -x."""
+    c, s = math.cos(math.radians(lean_deg)), math.sin(math.radians(lean_deg))
+    dx, dz = p[0] - hip[0], p[2] - hip[2]
+    return (hip[0] + dx * c - dz * s, p[1], hip[2] + dx * s + dz * c)
+
+
+def rest_pose(body: Body, at: tuple[float, float], lean_deg: float = 0.0) -> dict[str, Vec3]:
+    """Standing at `at` (table frame xy), facing -x, arms hanging, optionally leaning."""
+    x, y = at
+    k = body.scale
+    hip = (x, y, body.z(0.52))
+    trunk = {
+        "head": (x, y, body.z(0.935)),
+        "neck": (x, y, body.z(0.82)),
+        "torso": (x, y, body.z(0.66)),
+        "left_shoulder": (x, y - 0.19 * k, body.z(0.815)),
+        "right_shoulder": (x, y + 0.19 * k, body.z(0.815)),
+    }
+    joints = {name: _lean(p, hip, lean_deg) for name, p in trunk.items()}
+    bend = math.radians(REST_FOREARM)
+    for side, sign in (("left", -1.0), ("right", 1.0)):
+        s = joints[f"{side}_shoulder"]
+        elbow = (s[0], s[1] + sign * 0.02 * k, s[2] - body.upper_arm)
+        joints[f"{side}_elbow"] = elbow
+        joints[f"{side}_hand"] = _add(elbow, (-math.sin(bend), 0.0, -math.cos(bend)), body.forearm)
+    for side, sign in (("left", -1.0), ("right", 1.0)):
+        joints[f"{side}_hip"] = (x, y + sign * 0.09 * k, body.z(0.52))
+        joints[f"{side}_knee"] = (x, y + sign * 0.09 * k, body.z(0.285))
+        joints[f"{side}_foot"] = (x - 0.05 * k, y + sign * 0.09 * k, body.z(0.04))
+    return joints
+
+
+def lean_for(body: Body, at: tuple[float, float], arm: str, target: tuple[float, float]) -> float:
+    """How far the person leans to point at `target` with the arm at least MIN_LIFT up."""
+    s = rest_pose(body, at)[f"{arm}_shoulder"]
+    needed = MIN_LIFT - elevation_deg(sub((target[0], target[1], 0.0), s))
+    return max(0.0, min(MAX_LEAN, needed))
+
+
+def pointing_pose(
+    body: Body,
+    at: tuple[float, float],
+    arm: str,
+    target: tuple[float, float],
+    jitter: tuple[float, float] = (0.0, 0.0),
+) -> dict[str, Vec3]:
+    """The person pointing at `target` with a straight arm; `jitter` (radians, two
+    perpendicular components) turns the ray off the target."""
+    joints = rest_pose(body, at, lean_for(body, at, arm, target))
+    s = joints[f"{arm}_shoulder"]
+    d = _unit(sub((target[0], target[1], 0.0), s))
+    side = _unit((d[1], -d[0], 0.0)) if abs(d[2]) < 0.999 else (0.0, 1.0, 0.0)
+    up = (
+        side[1] * d[2] - side[2] * d[1],
+        side[2] * d[0] - side[0] * d[2],
+        side[0] * d[1] - side[1] * d[0],
+    )
+    d = _unit(_add(_add(d, side, jitter[0]), up, jitter[1]))
+    joints[f"{arm}_elbow"] = _add(s, d, body.upper_arm)
+    joints[f"{arm}_hand"] = _add(s, d, body.upper_arm + body.forearm)
+    return joints
+
+
+def blend(a: Mapping[str, Vec3], b: Mapping[str, Vec3], w: float) -> dict[str, Vec3]:
+    return {k: _add(a[k], sub(b[k], a[k]), w) for k in a}
+
+
+class SimKinect:
+    frame = OPENNI_FRAME
+
+    def __init__(
+        self,
+        config: SimKinectConfig,
+        extrinsic: Extrinsic,
+        table: TableConfig,
+        objects: Mapping[str, Sequence[float]],
+        log: logging.Logger | None = None,
+    ) -> None:
+        self.config = config
+        self.extrinsic = extrinsic
+        self.table = table
+        self.objects = dict(objects)
+        self.log = log or logging.getLogger("placemate.kinect.sim")
+        self.body = Body(config.height, config.table_height)
+        self.at = (table.size[0] + config.stand_off, table.size[1] / 2.0)
+        self._rng = np.random.default_rng(config.seed)
+        self._lock = threading.Lock()
+        self._person: SimulatedPerson | None = None
+        self._trial: int | None = None
+        self._wanted: tuple[float, float] | None = None  # what the person points at now
+        self._aim: tuple[float, float] | None = None  # what the arm is raised toward
+        self._raised = 0.0  # 0 = rest .. 1 = pointing
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # --- what the process adapter feeds in (on the node's loop thread) ---
+
+    def on_trial(self, control: TrialControl) -> None:
+        with self._lock:
+            if control.cmd == "stop" or control.scenario is None:
+                if control.cmd == "start":
+                    self.log.warning("trial %d has no scenario: the sim person rests", control.trial)
+                self._person, self._trial, self._wanted = None, None, None
+                return
+            from drivers.person import SimulatedPerson
+            from processes.planner.model import Grid
+
+            grid = Grid(self.table.size, self.table.grid)
+            person = SimulatedPerson(control.scenario, self.objects, grid)
+            self._person, self._trial = person, control.trial
+            self._wanted = person.pointing(0)
+
+    def on_action(self, action: Action) -> None:
+        with self._lock:
+            if self._person is None or action.trial != self._trial:
+                return
+            if action.kind == "place":
+                self._person, self._trial, self._wanted = None, None, None
+                return
+            self._wanted = self._person.pointing(action.step + 1)
+
+    @property
+    def wanted(self) -> tuple[float, float] | None:
+        """What the person points at now (None: at rest)."""
+        with self._lock:
+            return self._wanted
+
+    def point_at(self, target: tuple[float, float] | None) -> None:
+        """Point at a table point (or rest) outside any trial."""
+        with self._lock:
+            self._wanted = target
+
+    # --- the frame source ---
+
+    def arm_for(self, target: tuple[float, float]) -> str:
+        if self.config.arm != "nearest":
+            return self.config.arm
+        return "right" if target[1] >= self.at[1] else "left"
+
+    def pose(self, dt: float) -> dict[str, Vec3]:
+        """Advance the arm by `dt` seconds and return the body in the table frame."""
+        with self._lock:
+            wanted = self._wanted
+        step = dt / RAISE_TIME
+        if wanted is None or wanted != self._aim:
+            self._raised = max(0.0, self._raised - step)
+            if self._raised == 0.0:
+                self._aim = wanted
+        else:
+            self._raised = min(1.0, self._raised + step)
+        rest = rest_pose(self.body, self.at)
+        if self._aim is None or self._raised == 0.0:
+            return rest
+        sigma = math.radians(self.config.angular_noise)
+        jitter = (float(self._rng.normal(0.0, sigma)), float(self._rng.normal(0.0, sigma)))
+        aim = pointing_pose(self.body, self.at, self.arm_for(self._aim), self._aim, jitter)
+        return aim if self._raised == 1.0 else blend(rest, aim, self._raised)
+
+    def frame_at(self, t: float, dt: float) -> KinectFrame:
+        joints = {}
+        noise = self._rng.normal(0.0, self.config.joint_noise, (len(self.body_names), 3))
+        for (name, p), n in zip(self.pose(dt).items(), noise, strict=True):
+            k = self.extrinsic.to_kinect(p)
+            joints[name] = (k[0] + float(n[0]), k[1] + float(n[1]), k[2] + float(n[2]))
+        return KinectFrame(t, 1, joints, {name: 1.0 for name in joints})
+
+    body_names = tuple(rest_pose(Body(1.75, 0.75), (0.0, 0.0)))
+
+    def start(self, on_frame: Callable[[KinectFrame], None]) -> None:
+        self._thread = threading.Thread(target=self._run, args=(on_frame,), name="kinect-sim", daemon=True)
+        self._thread.start()
+
+    def _run(self, on_frame: Callable[[KinectFrame], None]) -> None:
+        period = 1.0 / self.config.rate
+        due = time.monotonic()
+        last = due
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now < due:
+                self._stop.wait(due - now)
+                continue
+            on_frame(self.frame_at(now, now - last))
+            last = now
+            due = max(due + period, now - period)  # catch up at most one frame after a stall
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)

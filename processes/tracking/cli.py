@@ -1,0 +1,149 @@
+"""`placemate track RECORDING [--json]`: where the arms point in a skeleton recording."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+from processes.tracking.pointing import ARMS, FrameResult, PointingTracker, TrackingOptions
+
+
+@dataclass
+class Gesture:
+    """One raised-arm span: from its first qualifying frame to its last."""
+
+    arm: str
+    start: float
+    end: float
+    frames: int = 0
+    elevation: list[float] = field(default_factory=list)  # [min, max] of the ray, degrees
+    targets: list[tuple[float, float]] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        mean = None
+        if self.targets:
+            n = len(self.targets)
+            mean = [round(sum(p[0] for p in self.targets) / n, 4), round(sum(p[1] for p in self.targets) / n, 4)]
+        return {
+            "arm": self.arm,
+            "start": round(self.start, 3),
+            "end": round(self.end, 3),
+            "frames": self.frames,
+            "elevation": [round(e, 1) for e in self.elevation],
+            "targets": len(self.targets),
+            "mean_target": mean,
+        }
+
+    def describe(self) -> str:
+        lo, hi = self.elevation
+        span = f"{self.arm} arm raised {self.start:.2f}-{self.end:.2f} s ({self.frames} frames raised)"
+        if lo > 0 or hi < 0:
+            a, b = sorted((abs(lo), abs(hi)))
+            text = f"{span}, ray {a:.0f}..{b:.0f} deg {'above' if lo > 0 else 'below'} the horizontal"
+        else:
+            text = f"{span}, ray elevation {lo:.0f}..{hi:.0f} deg"
+        g = self.to_json()
+        if g["mean_target"] is None:
+            return text + ": no table target"
+        x, y = g["mean_target"]
+        return text + f": table target in {g['targets']} frames, mean ({x:.3f}, {y:.3f}) m"
+
+
+def gestures(results: list[FrameResult]) -> list[Gesture]:
+    """The raised-arm spans of a sequence of frame results, in order of their start."""
+    done: list[Gesture] = []
+    open_: dict[str, Gesture | None] = {a: None for a in ARMS}
+    for r in results:
+        for a in r.arms:
+            g = open_[a.arm]
+            if a.state != "raised" or a.since is None:
+                if g is not None:
+                    done.append(g)
+                    open_[a.arm] = None
+                continue
+            if g is None:
+                g = open_[a.arm] = Gesture(a.arm, a.since, a.since)
+            if a.pose in ("enter", "hold") and a.elevation is not None:
+                g.end = r.t
+                g.frames += 1
+                e = a.elevation
+                g.elevation = [min(g.elevation[0], e), max(g.elevation[1], e)] if g.elevation else [e, e]
+                if a.target is not None:
+                    g.targets.append(a.target)
+    done.extend(g for g in open_.values() if g is not None)
+    return sorted(done, key=lambda g: g.start)
+
+
+def track_file(
+    path: str, fmt: str, options: TrackingOptions, table_size: tuple[float, float], body: int = 0
+) -> dict[str, Any]:
+    from pathlib import Path
+
+    from drivers.kinect.formats import detect_format, load, sensor_frame
+
+    kind = detect_format(Path(path)) if fmt == "auto" else fmt
+    frames = load(path, kind, body)
+    tracker = PointingTracker(options, table_size)
+    results = [tracker.update(f.t, f.joints, f.confidence) for f in frames]
+    pointing = [
+        {"t": round(r.t, 3), "arm": r.pointing.arm, "target": [round(v, 4) for v in r.pointing.target],
+         "origin": [round(v, 4) for v in r.pointing.origin],
+         "confidence": round(r.pointing.confidence, 3)}
+        for r in results if r.pointing is not None
+    ]
+    return {
+        "recording": path,
+        "format": kind,
+        "sensor_frame": sensor_frame(kind).name,
+        "frames": len(frames),
+        "duration": round(frames[-1].t, 3),
+        "gestures": gestures(results),
+        "pointing": pointing,
+    }
+
+
+def cli(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="placemate track", description=__doc__)
+    ap.add_argument("recording", help="a .jsonl, .mcap, Kinect v2 .csv or NTU .skeleton file")
+    ap.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    ap.add_argument("--format", default="auto", choices=("auto", "jsonl", "csv", "ntu", "mcap"))
+    ap.add_argument("--body", type=int, default=0, help="NTU files: which body (0 = first)")
+    ap.add_argument("--deploy", default="", help="take the tracking options and table from this deploy file")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a deploy-file key (with --deploy)")
+    ap.add_argument("--ray", choices=("shoulder", "elbow"), help="the ray's start joint")
+    a = ap.parse_args(argv)
+
+    from dataclasses import replace
+
+    from drivers.kinect.formats import RecordingError
+    from runtime.config import ConfigError, TableConfig, load_deploy
+
+    options, table = TrackingOptions(), TableConfig()
+    try:
+        if a.deploy:
+            deploy = load_deploy(a.deploy, a.set)
+            table = deploy.table
+            for p in deploy.processes.values():
+                if isinstance(p.options, TrackingOptions):
+                    options = p.options
+        if a.ray:
+            options = replace(options, ray=a.ray)
+        out = track_file(a.recording, a.format, options, table.size, a.body)
+    except (RecordingError, ConfigError) as e:
+        print(f"placemate track: {e}", file=sys.stderr)
+        return 2
+    spans: list[Gesture] = out["gestures"]
+    if a.json:
+        print(json.dumps({**out, "gestures": [g.to_json() for g in spans]}))
+        return 0
+    print(f"{out['recording']}: {out['frames']} frames over {out['duration']:.2f} s "
+          f"({out['format']}, {out['sensor_frame']} frame)")
+    if not spans:
+        print("no arm is raised to point in this recording")
+    for g in spans:
+        print("  " + g.describe())
+    return 0

@@ -1,0 +1,87 @@
+"""The tracking process: skeleton frames from a Kinect driver in; `kinect/skeleton` for every
+frame and `gesture/pointing` while an arm points at the table out (DESIGN §1, §4)."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+from drivers.kinect import FileKinectConfig, SimKinectConfig
+from processes.tracking.pointing import PointingTracker, TrackingOptions
+from runtime.messages import MAX_COORD, Action, Skeleton, TrialControl
+from runtime.node import Node
+from runtime.process import Context, ProcessSpec, Stop
+
+
+def wire_skeleton(
+    user: int, joints: Mapping[str, tuple[float, float, float]], confidence: Mapping[str, float]
+) -> Skeleton:
+    """The frame as the wire carries it: joints with a non-finite or absurd coordinate are
+    left out (the wire contract rejects them), with their confidences."""
+    kept = {
+        name: p for name, p in joints.items()
+        if all(math.isfinite(v) and abs(v) <= MAX_COORD for v in p)
+    }
+    conf = {
+        name: min(1.0, max(0.0, c)) for name, c in confidence.items()
+        if name in kept and math.isfinite(c)
+    }
+    return Skeleton(user=user, joints=kept, confidence=conf)
+
+
+class TrackingLoop:
+    """Per frame, on the node's loop: track, publish any pointing, publish the skeleton."""
+
+    def __init__(self, node: Node, tracker: PointingTracker) -> None:
+        self.node = node
+        self.tracker = tracker
+        self.frames = 0
+        self.pointings = 0
+        self.pointed_at = 0.0  # perf_counter() just after the last pointing went out
+
+    def handle(
+        self, t: float, user: int, joints: Mapping[str, tuple[float, float, float]],
+        confidence: Mapping[str, float],
+    ) -> None:
+        result = self.tracker.update(t, joints, confidence)
+        self.frames += 1
+        if result.pointing is not None:  # first: the planner waits for it, viewers do not
+            self.node.publish(result.pointing)
+            self.pointed_at = time.perf_counter()
+            self.pointings += 1
+        self.node.publish(wire_skeleton(user, joints, confidence))
+
+
+def start(ctx: Context) -> Stop | None:
+    from drivers.kinect import KinectFrame, PersonDriven, make_kinect
+
+    tracker = PointingTracker(ctx.options, ctx.deploy.table.size)
+    loop = TrackingLoop(ctx.node, tracker)
+    objects = {o.name: o.xy for o in ctx.deploy.scene.objects}
+    driver: Any = make_kinect(
+        ctx.driver, extrinsic=tracker.extrinsic, table=ctx.deploy.table, objects=objects, log=ctx.log
+    )
+    if isinstance(driver, PersonDriven):
+        ctx.node.subscribe(TrialControl, lambda msg, _h: driver.on_trial(msg))
+        ctx.node.subscribe(Action, lambda msg, _h: driver.on_action(msg))
+
+    def on_frame(f: KinectFrame) -> None:  # on the driver's thread
+        ctx.node.post(lambda: loop.handle(f.t, f.user, f.joints, f.confidence))
+
+    ctx.log.info("source frame: %s; ray from the %s", driver.frame.description, tracker.options.ray)
+    driver.start(on_frame)
+
+    def stop() -> None:
+        driver.close()
+        ctx.log.info("tracked %d frames, %d with a pointing", loop.frames, loop.pointings)
+
+    return stop
+
+
+SPEC = ProcessSpec(
+    options=TrackingOptions,
+    drivers={"sim": SimKinectConfig, "file": FileKinectConfig},
+    start=start,
+)
