@@ -27,6 +27,7 @@ class BusConfig:
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     router_listen: tuple[str, ...] = (DEFAULT_ROUTER,)
     multicast: bool = False
+    router_host: str = ""  # whose supervisor hosts the router ("" = any); see `placemate up --host`
     tls: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -41,6 +42,7 @@ class BusConfig:
             listen=self.router_listen,
             router_listen=self.router_listen,
             multicast=self.multicast,
+            router_host=self.router_host,
             tls=self.tls,
         )
 

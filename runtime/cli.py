@@ -52,7 +52,7 @@ def cmd_run(a: argparse.Namespace) -> int:
 def cmd_up(a: argparse.Namespace) -> int:
     from runtime.supervisor import up
 
-    return up(a.deploy, a.set, a.run_dir)
+    return up(a.deploy, a.set, a.run_dir, a.host)
 
 
 def cmd_check(a: argparse.Namespace) -> int:
@@ -218,6 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("up", cmd_up, "run the supervisor and every process of a deploy file")
     _deploy_args(p)
     p.add_argument("--run-dir", default="", help="folder for logs and state (default .placemate/runs/<time>)")
+    p.add_argument("--host", default=os.environ.get("PLACEMATE_HOST", ""),
+                   help="run only the processes whose `host` is this (and those that name none)")
     p = add("run", cmd_run, "run one process (what the supervisor starts)")
     p.add_argument("name")
     _deploy_args(p, positional=False)

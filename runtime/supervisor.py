@@ -64,12 +64,15 @@ class Child:
 
 
 class Supervisor:
-    def __init__(self, deploy_path: str, sets: Sequence[str], deploy: Deploy, run_dir: Path) -> None:
+    def __init__(self, deploy_path: str, sets: Sequence[str], deploy: Deploy, run_dir: Path,
+                 host: str = "") -> None:
         self.deploy_path = deploy_path
         self.sets = list(sets)
         self.deploy = deploy
         self.run_dir = run_dir
-        self.children = {n: Child(c) for n, c in deploy.processes.items() if c.enabled}
+        self.host = host
+        self.children = {n: Child(c) for n, c in deploy.processes.items()
+                         if c.enabled and (not host or c.host in ("", host))}
         self.node: Node | None = None
         self._console_lock = threading.Lock()
         self.stopping = False
@@ -165,7 +168,10 @@ class Supervisor:
             self._spawn(child)
         # The session opens after the first children are spawned (they retry until the
         # router is up); later restarts fork+exec at once, never touching zenoh in the child.
-        self.node = Node("supervisor", self.deploy.ns, self.deploy.bus.as_router())
+        bus = self.deploy.bus
+        hosts_router = not self.host or bus.router_host in ("", self.host)
+        name = f"supervisor-{self.host}" if self.host else "supervisor"
+        self.node = Node(name, self.deploy.ns, bus.as_router() if hosts_router else bus)
         node = self.node
         node.watch_alive(self._on_alive)
         node.queryable(STATUS_SUFFIX, self._status_payload)
@@ -173,8 +179,8 @@ class Supervisor:
         node.declare_alive()
         signal.signal(signal.SIGTERM, lambda *_: node.stop())
         signal.signal(signal.SIGINT, lambda *_: node.stop())
-        log.info("supervising %s; run folder %s; bus %s", ", ".join(self.children),
-                 self.run_dir, ", ".join(self.deploy.bus.router_listen))
+        log.info("supervising %s; run folder %s; bus %s %s", ", ".join(self.children), self.run_dir,
+                 "router on" if hosts_router else "peer of", ", ".join(bus.router_listen))
         try:
             node.run()
         finally:
@@ -216,7 +222,7 @@ def default_run_dir() -> Path:
     return Path(".placemate") / "runs" / time.strftime("%Y%m%d-%H%M%S")
 
 
-def up(deploy_path: str, sets: Sequence[str], run_dir: str = "") -> int:
+def up(deploy_path: str, sets: Sequence[str], run_dir: str = "", host: str = "") -> int:
     setup_logging("supervisor")
     try:
         deploy = load_deploy(deploy_path, sets)
@@ -225,7 +231,13 @@ def up(deploy_path: str, sets: Sequence[str], run_dir: str = "") -> int:
         return 2
     rdir = Path(run_dir) if run_dir else default_run_dir()
     rdir.mkdir(parents=True, exist_ok=True)
-    return Supervisor(deploy_path, sets, deploy, rdir).run()
+    unknown = host and not any(p.host == host for p in deploy.processes.values())
+    if unknown:
+        hosts = sorted({p.host for p in deploy.processes.values() if p.host})
+        log.error("--host %s: no process of %s runs there; hosts: %s", host, deploy_path,
+                  ", ".join(hosts) or "none (no process names a host)")
+        return 2
+    return Supervisor(deploy_path, sets, deploy, rdir, host).run()
 
 
 def query_status(node: Node, timeout: float = 3.0) -> dict[str, Any] | None:
