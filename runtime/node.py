@@ -99,8 +99,12 @@ class Node:
 
     # --- subscribing ---
 
-    def subscribe(self, msg_type: type[M], handler: Handler[M], *, suffix: str | None = None) -> None:
-        """Call `handler(msg, header)` on the loop for every valid message of the type."""
+    def subscribe(self, msg_type: type[M], handler: Handler[M], *, suffix: str | None = None,
+                  sources: tuple[str, ...] = ()) -> None:
+        """Call `handler(msg, header)` on the loop for every valid message of the type.
+
+        With `sources`, messages whose `src` is not one of them are rejected too: a process
+        takes its commands and its peers' states only from the process that owns them."""
         key_suffix = suffix if suffix is not None else msg_type.KEY  # type: ignore[attr-defined]
         kind = key_suffix
 
@@ -109,6 +113,9 @@ class Node:
                 header, msg = decode(msg_type, data)  # type: ignore[type-var]
             except MessageError as e:
                 self.reject(kind, _source_of(data), str(e))
+                return
+            if sources and header.src not in sources:
+                self.reject(kind, header.src, f"src: only {', '.join(sources)} may publish this here")
                 return
             handler(msg, header)
 

@@ -4,6 +4,7 @@ and counted without changing the receiver's state, and namespaces keep tests apa
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import msgpack
@@ -88,3 +89,28 @@ def test_two_systems_do_not_see_each_other(tmp_path: Path) -> None:
         # each saw exactly its own command
         assert a.stats("testnode")["received"] == {"arm/command": 1}
         assert b.stats("testnode")["received"] == {"arm/command": 1}
+
+
+def test_subscription_accepts_only_named_sources(tmp_path: Path) -> None:
+    from runtime.bus import BusConfig
+    from runtime.client import Client, Inbox
+    from tests.harness import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    bus = BusConfig(connect=(endpoint,), router_listen=(endpoint,))
+    ns = f"placemate/test-{tmp_path.name}"
+    with Client("arm", ns, bus.as_router()) as receiver, Client("planner", ns, bus) as planner, \
+            Client("intruder", ns, bus) as intruder:
+        got: Inbox[ArmCommand] = Inbox()
+        receiver.node.subscribe(ArmCommand, got.put, sources=("planner",))
+        for c in (planner, intruder):
+            c.node.declare_alive()
+        receiver.wait_alive(["planner", "intruder"])
+        intruder.publish(ArmCommand(id=66, kind="home", xy=None))
+        planner.publish(ArmCommand(id=1, kind="home", xy=None))
+        assert got.get().id == 1
+        deadline = time.monotonic() + 10
+        while receiver.node.rejected[("intruder", "arm/command")] < 1:
+            assert time.monotonic() < deadline, "the intruder's command was never seen"
+            time.sleep(0.01)
+        assert [m.id for m in got.messages()] == [1]
