@@ -1,0 +1,62 @@
+"""The arm interface every arm driver implements, in the Baxter SDK's vocabulary where it
+fits (`joint_names`, `joint_angles`, `endpoint_pose`, `move_to_neutral`, the gripper's
+`open`/`position`), plus the three task motions of the wire contract.
+
+Motions are asynchronous: a driver runs them on its own thread and calls `on_done` from
+that thread when the motion ends (the process hands the result to its loop). One motion
+at a time; `stop()` halts the running one promptly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+
+@dataclass(frozen=True)
+class MotionResult:
+    """How a motion ended. `target` is the xy the arm used (None for home); `placed` is
+    where the released object came to rest; `duration` is simulated seconds."""
+
+    kind: str
+    ok: bool
+    error: str | None = None
+    target: tuple[float, float] | None = None
+    placed: tuple[float, float] | None = None
+    duration: float = 0.0
+    q_min: tuple[float, ...] = ()
+    q_max: tuple[float, ...] = ()
+
+
+Done = Callable[[MotionResult], None]
+
+
+class Arm(Protocol):
+    side: str
+
+    def joint_names(self) -> tuple[str, ...]: ...
+
+    def joint_angles(self) -> dict[str, float]: ...
+
+    def endpoint_pose(self) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+        """The tool point (table frame) and its orientation quaternion (x, y, z, w)."""
+        ...
+
+    def holding(self) -> bool: ...
+
+    def gripper_position(self) -> float:
+        """0 closed (on the object) .. 100 open, as the SDK's `Gripper.position()`."""
+        ...
+
+    def hover(self, xy: tuple[float, float], on_done: Done) -> None: ...
+
+    def place(self, xy: tuple[float, float], on_done: Done) -> None: ...
+
+    def move_to_neutral(self, on_done: Done) -> None:
+        """Go home; an empty gripper takes a new object there (the person hands it over)."""
+        ...
+
+    def stop(self) -> None: ...
+
+    def close(self) -> None: ...

@@ -1,0 +1,124 @@
+"""The arm process: `arm/command` in, `arm/state` out (20 Hz and on every change).
+
+Commands are decoded here rather than by the node so that a malformed one (a NaN, a
+missing xy) is answered on `arm/state` with the reason, as well as counted as rejected.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from drivers.arm import FileArmConfig, PybulletArmConfig
+from processes.arm.logic import ArmCore
+from runtime.messages import ArmCommand, MessageError, decode
+from runtime.process import Context, ProcessSpec, Stop
+
+if TYPE_CHECKING:
+    from drivers.arm.interface import Arm, MotionResult
+
+STATE_PERIOD_S = 0.05
+
+
+@dataclass(frozen=True)
+class ArmOptions:
+    """hover_height: the held box's bottom above the table while hovering (m);
+    safer_actions: move targets to the nearest cell of the clearance map;
+    base: the robot's base frame origin in the table frame (m);
+    cache_dir: where the clearance map is cached ("" = <run dir>/../cache)."""
+
+    hover_height: float = 0.15
+    safer_actions: bool = True
+    base: tuple[float, float, float] = (-0.25, 0.94, -0.10)
+    cache_dir: str = ""
+
+    def __post_init__(self) -> None:
+        from drivers.arm.kinematics import ArmGeometry
+
+        ArmGeometry(base=self.base, hover_height=self.hover_height)  # raises naming the field
+
+
+def start(ctx: Context) -> Stop | None:
+    from drivers.arm import make_arm
+    from drivers.arm.clearance import load_or_compute
+    from drivers.arm.kinematics import ArmGeometry
+
+    opts: ArmOptions = ctx.options
+    geometry = ArmGeometry(base=opts.base, hover_height=opts.hover_height)
+    table, scene = ctx.deploy.table, ctx.deploy.scene
+    cache = Path(opts.cache_dir) if opts.cache_dir else ctx.run_dir.parent / "cache"
+    clearance = load_or_compute(table, scene, geometry, cache)
+    ctx.log.info("clearance map: %d of %d cells valid (%.0f%%)", int(clearance.valid.sum()),
+                 clearance.valid.size, 100 * clearance.fraction)
+    arm: Arm = make_arm(ctx.driver, table=table, scene=scene, geometry=geometry,
+                        run_dir=ctx.run_dir, clearance=clearance)
+    core = ArmCore(table.size, clearance.valid if opts.safer_actions else None)
+    node = ctx.node
+
+    def publish_state() -> None:
+        ee, _ = arm.endpoint_pose()
+        node.publish(core.state(arm.joint_angles(), ee, arm.holding()))
+
+    def finished(result: MotionResult) -> None:
+        core.done(result)
+        if not result.ok:
+            ctx.log.info("%s ended: %s", result.kind, result.error)
+        publish_state()
+
+    def on_done(result: MotionResult) -> None:
+        node.post(lambda: finished(result))
+
+    def on_command(cmd: ArmCommand) -> None:
+        decision = core.command(cmd, arm.holding())
+        if decision.action == "stop":
+            arm.stop()
+        elif decision.action == "start":
+            if decision.kind == "hover" and decision.xy is not None:
+                arm.hover(decision.xy, on_done)
+            elif decision.kind == "place" and decision.xy is not None:
+                arm.place(decision.xy, on_done)
+            else:
+                arm.move_to_neutral(on_done)
+        elif not core.last_ok:
+            ctx.log.info("command %s rejected: %s", cmd.id, core.error)
+        publish_state()
+
+    def on_raw(_key: str, data: bytes) -> None:
+        try:
+            _, cmd = decode(ArmCommand, data)
+        except MessageError as e:
+            node.reject(ArmCommand.KEY, _source(data), str(e))
+            core.reject(_command_id(data), f"bad command: {e}")
+            publish_state()
+            return
+        on_command(cmd)
+
+    node.subscribe_raw(ArmCommand.KEY, on_raw)
+    node.every(STATE_PERIOD_S, publish_state)
+    publish_state()
+    return arm.close
+
+
+def _unpacked(data: bytes) -> dict[str, object]:
+    import msgpack
+
+    try:
+        m = msgpack.unpackb(data, raw=False)
+    except Exception:
+        return {}
+    return m if isinstance(m, dict) else {}
+
+
+def _command_id(data: bytes) -> int | None:
+    cid = _unpacked(data).get("id")
+    return cid if isinstance(cid, int) and not isinstance(cid, bool) and cid >= 0 else None
+
+
+def _source(data: bytes) -> str:
+    src = _unpacked(data).get("src")
+    return src if isinstance(src, str) and len(src) <= 64 else "?"
+
+
+SPEC = ProcessSpec(options=ArmOptions, drivers={"pybullet": PybulletArmConfig, "file": FileArmConfig},
+                   start=start)
