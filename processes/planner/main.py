@@ -1,0 +1,374 @@
+"""The planner process: the belief, the POMDP solver, the arm's actions and the trial lifecycle.
+
+Subscribes to `gesture/pointing`, `language/expression`, `arm/state`, `trial/control`;
+publishes `planner/belief`, `planner/action`, `arm/command`, `trial/event` and `scene`
+(also answered as a queryable).
+
+A trial starts with `trial/control start`: the belief is reset to uniform and the arm is sent
+`home` (it takes a fresh object there). A step's window closes `step_period` seconds after
+the arm has become idle; what the person did since the previous decision makes the step's
+observation. At the window's end the planner updates, plans, publishes the committed belief
+and the action, and sends the arm a hover or place. A WAIT starts the next window at once.
+The trial ends when the place is done (`trial/event placed`, with the placed xy and the
+duration), on `trial/control stop` (aborted) or when the arm fails or does not answer.
+While a trial runs the belief is published at least 10 times a second (a preview of the
+open window, `committed` false). Messages outside a trial, or for another trial, are
+ignored and counted (in the `stats/planner` reply under `ignored`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from processes.planner.model import (
+    PROFILES,
+    XY,
+    Grid,
+    ModelConfig,
+    PlacementModel,
+    confusion,
+    entropy,
+)
+from processes.planner.solver import Decision, SolverConfig
+from processes.planner.trial import TrialCore
+from processes.planner.window import StepWindow
+from runtime.messages import (
+    Action,
+    ArmCommand,
+    ArmState,
+    Belief,
+    Expression,
+    Header,
+    Pointing,
+    Scene,
+    SceneObject,
+    TrialControl,
+    TrialEvent,
+    encode,
+)
+from runtime.process import Context, ProcessSpec, Stop
+
+RESEND_PERIOD = 1.0  # s without any arm state mentioning a command before it is sent again
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    profile: str = "calibrated"  # likelihood profile: calibrated | paper
+    horizon: int = 2  # planning horizon H
+    width: int = 8  # sampled observations per action C
+    top_x: float = 0.0  # HOVER/PLACE candidates: 0 = argmax only, else the top fraction
+    place_min: float | None = None  # PLACE only from this belief on; unset: the profile's
+    seed: int = 0  # the solver's seed (plus the trial number)
+    step_period: float = 1.0  # s: the observation window after the arm is idle
+    preview_period: float = 0.08  # s between beliefs published during a trial (>= 10 Hz)
+    arm_timeout: float = 30.0  # s: an arm command not done by then aborts the trial
+    k: float = 0.995  # probability the goal stays put per step
+    sigma: float = 0.12  # pointing spread, m
+    reachable_only: bool = True  # HOVER/PLACE only where the arm's clearance map allows
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ValueError(f"profile: must be one of {', '.join(PROFILES)}; got {self.profile!r}")
+        for name in ("step_period", "preview_period", "arm_timeout"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be positive seconds, got {v}")
+        if self.preview_period > 0.1:
+            raise ValueError(f"preview_period: must be <= 0.1 s (10 Hz), got {self.preview_period}")
+        self.model_config()
+        self.solver_config(0)
+
+    def model_config(self) -> ModelConfig:
+        return ModelConfig(profile=self.profile, k=self.k, sigma=self.sigma)
+
+    def solver_config(self, trial: int) -> SolverConfig:
+        return SolverConfig(horizon=self.horizon, width=self.width, top_x=self.top_x,
+                            seed=(self.seed + trial) % (1 << 62), place_min=self.place_min)
+
+
+@dataclass
+class ActiveTrial:
+    trial: int
+    config: str
+    core: TrialCore
+    started: float  # monotonic
+    window: StepWindow
+    pending: int | None = None  # the arm command id in flight
+    pending_kind: str = ""
+    acked: bool = False  # an arm state has mentioned the pending command
+    window_timer: Any = None
+    arm_timer: Any = None
+    dirty: bool = True  # the preview needs recomputing
+
+
+def belief_message(trial: int, step: int, grid: Grid, b: np.ndarray, committed: bool) -> Belief:
+    i = int(np.argmax(b))
+    return Belief(
+        trial=trial,
+        step=step,
+        shape=grid.shape,
+        probs=b.astype("<f4").tobytes(),
+        argmax=grid.cell(i),
+        p_max=float(min(1.0, b[i])),
+        entropy=entropy(b),
+        confusion=confusion(b),
+        committed=committed,
+    )
+
+
+class Planner:
+    """The bus adapter around `TrialCore`; every method runs on the node's loop."""
+
+    def __init__(self, ctx: Context) -> None:
+        self.ctx = ctx
+        self.node = ctx.node
+        self.log: logging.Logger = ctx.log
+        self.options: PlannerOptions = ctx.options
+        table = ctx.deploy.table
+        self.grid = Grid((float(table.size[0]), float(table.size[1])),
+                         (int(table.grid[0]), int(table.grid[1])))
+        scene = ctx.deploy.scene
+        self.objects: dict[str, XY] = {o.name: (float(o.xy[0]), float(o.xy[1]))
+                                       for o in scene.objects}
+        self.model = PlacementModel(self.grid, self.objects, self.options.model_config())
+        self.scene = Scene(size=self.grid.size, grid=self.grid.shape,
+                           objects=tuple(SceneObject(n, xy) for n, xy in self.objects.items()),
+                           held=scene.held)
+        self.valid = self.reachable_cells() if self.options.reachable_only else None
+        self.active: ActiveTrial | None = None
+        self.arm: ArmState | None = None
+        self.next_id = time.time_ns() // 1_000_000  # unique across planner restarts
+        self.ignored: Counter[str] = Counter()
+        self.preview: np.ndarray | None = None
+        self.last_target: XY | None = None  # the xy of the last hover/place sent
+
+    def reachable_cells(self) -> np.ndarray:
+        """The arm's clearance map, for the arm this deploy file configures (its base and
+        hover height), from the cache the arm process shares."""
+        from drivers.arm.clearance import clearance_map
+        from drivers.arm.kinematics import ArmGeometry
+
+        arm = self.ctx.deploy.processes.get("arm")
+        arm_options = arm.options if arm is not None else None
+        geometry = ArmGeometry()
+        cache = self.ctx.run_dir.parent / "cache"
+        if arm_options is not None:
+            geometry = ArmGeometry(base=arm_options.base, hover_height=arm_options.hover_height)
+            if arm_options.cache_dir:
+                cache = Path(arm_options.cache_dir)
+        valid: np.ndarray = clearance_map(self.ctx.deploy.table, self.ctx.deploy.scene, cache,
+                                          geometry=geometry)
+        self.log.info("reachable cells: %d of %d", int(valid.sum()), valid.size)
+        return valid
+
+    # --- wiring ---
+
+    def wire(self) -> None:
+        n = self.node
+        n.subscribe(Pointing, self.on_pointing)
+        n.subscribe(Expression, self.on_expression)
+        n.subscribe(ArmState, self.on_arm_state)
+        n.subscribe(TrialControl, self.on_control)
+        scene_bytes = encode(self.scene, Header(stamp=time.time(), src=self.ctx.name, seq=0))
+        n.queryable(Scene.KEY, lambda: scene_bytes)
+        n.serve_stats(self.stats)
+        n.after(0.0, self.publish_scene)
+        n.every(self.options.preview_period, self.publish_preview)
+
+    def publish_scene(self) -> None:
+        self.node.publish(self.scene)
+
+    def stats(self) -> dict[str, Any]:
+        """For the `stats/planner` queryable, which zenoh's thread answers: read only."""
+        t = self.active
+        return {"ignored": dict(list(self.ignored.items())),
+                "trial": None if t is None else t.trial}
+
+    def ignore(self, what: str) -> None:
+        if self.ignored[what] == 0:
+            self.log.info("ignoring %s (further ones are counted)", what)
+        self.ignored[what] += 1
+
+    # --- inputs ---
+
+    def on_pointing(self, msg: Pointing, header: Header) -> None:
+        t = self.active
+        if t is None:
+            self.ignore("pointing outside a trial")
+            return
+        t.window.add_pointing(msg.target)
+        t.dirty = True
+
+    def on_expression(self, msg: Expression, header: Header) -> None:
+        t = self.active
+        if t is None:
+            self.ignore("expression outside a trial")
+            return
+        t.window.add_expression(msg.affirm, msg.refs)
+        t.dirty = True
+
+    def on_control(self, msg: TrialControl, header: Header) -> None:
+        t = self.active
+        if msg.cmd == "start":
+            if t is not None and t.trial == msg.trial:
+                self.ignore("start of the trial already running")
+                return
+            if t is not None:
+                self.end_trial("aborted", None)
+            self.start_trial(msg)
+            return
+        if t is None or t.trial != msg.trial:
+            self.ignore("stop for another trial" if t is not None else "stop outside a trial")
+            return
+        if t.pending is not None:
+            self.command("stop", None)
+        self.end_trial("aborted", None)
+
+    def on_arm_state(self, msg: ArmState, header: Header) -> None:
+        self.arm = msg
+        t = self.active
+        if t is None or t.pending is None or msg.last_id != t.pending:
+            return
+        t.acked = True
+        if msg.busy:
+            return
+        kind = t.pending_kind
+        t.pending = None
+        if t.arm_timer is not None:
+            t.arm_timer.cancel()
+        if not msg.last_ok:
+            self.log.warning("arm %s failed: %s", kind, msg.error or "no reason given")
+            if kind != "hover":
+                self.end_trial("aborted", None)
+                return
+        if kind == "place":
+            self.end_trial("placed", msg.placed or msg.target or self.last_target)
+            return
+        held = self.held_xy(msg)
+        if kind == "hover" and held is not None and msg.target is not None:
+            held = msg.target  # where the arm really hovers, after its safer actions
+        t.core.arm_at(held)
+        self.open_window()
+
+    def held_xy(self, msg: ArmState) -> XY | None:
+        """The held object's table xy, if the arm holds it over the table."""
+        x, y = msg.ee[0], msg.ee[1]
+        if not msg.holding or not (0 <= x <= self.grid.size[0] and 0 <= y <= self.grid.size[1]):
+            return None
+        return (x, y)
+
+    # --- the trial ---
+
+    def start_trial(self, msg: TrialControl) -> None:
+        held = None if self.arm is None else self.held_xy(self.arm)
+        core = TrialCore(self.model, self.options.solver_config(msg.trial), msg.config,
+                         self.valid, held)
+        self.active = ActiveTrial(msg.trial, msg.config, core, time.monotonic(), StepWindow())
+        self.preview = core.belief
+        self.node.publish(self.scene)
+        self.node.publish(TrialEvent(trial=msg.trial, kind="started", step=0, xy=None,
+                                     duration=0.0))
+        self.log.info("trial %d started (%s, %s)", msg.trial, msg.config, msg.task)
+        self.command("home", None)
+
+    def end_trial(self, kind: str, xy: XY | None) -> None:
+        t = self.active
+        if t is None:
+            return
+        for timer in (t.window_timer, t.arm_timer):
+            if timer is not None:
+                timer.cancel()
+        self.active = None
+        duration = time.monotonic() - t.started
+        self.node.publish(TrialEvent(trial=t.trial, kind=kind, step=t.core.step_index, xy=xy,
+                                     duration=duration))
+        self.log.info("trial %d %s after %d steps, %.1f s", t.trial, kind, t.core.step_index,
+                      duration)
+
+    def command(self, kind: str, xy: XY | None) -> None:
+        t = self.active
+        cid = self.next_id
+        self.next_id += 1
+        self.last_target = xy
+        self.node.publish(ArmCommand(id=cid, kind=kind, xy=xy))
+        if t is None or kind == "stop":
+            return
+        t.pending, t.pending_kind, t.acked = cid, kind, False
+        t.arm_timer = self.node.after(self.options.arm_timeout, lambda: self.arm_timed_out(cid))
+        self.node.after(RESEND_PERIOD, lambda: self.resend(cid, kind, xy))
+
+    def resend(self, cid: int, kind: str, xy: XY | None) -> None:
+        """Send a command again (same id) while no arm state has mentioned it: a message
+        put before zenoh has routed it to the arm is lost. A duplicate that reaches a busy
+        arm is refused there and changes nothing."""
+        t = self.active
+        if t is None or t.pending != cid or t.acked:
+            return
+        self.node.publish(ArmCommand(id=cid, kind=kind, xy=xy))
+        self.node.after(RESEND_PERIOD, lambda: self.resend(cid, kind, xy))
+
+    def arm_timed_out(self, cid: int) -> None:
+        t = self.active
+        if t is not None and t.pending == cid:
+            self.log.warning("arm command %d (%s) not done within %.0f s; aborting the trial",
+                             cid, t.pending_kind, self.options.arm_timeout)
+            self.end_trial("aborted", None)
+
+    def open_window(self) -> None:
+        t = self.active
+        if t is not None:
+            t.window_timer = self.node.after(self.options.step_period, self.end_step)
+
+    def end_step(self) -> None:
+        t = self.active
+        if t is None:
+            return
+        t.window_timer = None
+        obs = t.window.observation()
+        t.window.clear()
+        decision = t.core.step(obs)
+        step = t.core.step_index - 1
+        self.preview = t.core.belief
+        t.dirty = False
+        self.node.publish(belief_message(t.trial, step, self.grid, t.core.belief, True))
+        self.publish_action(t, step, decision)
+        if decision.kind == "wait" or decision.cell is None:
+            self.open_window()
+            return
+        self.command(decision.kind, self.grid.center(decision.cell))
+
+    def publish_action(self, t: ActiveTrial, step: int, d: Decision) -> None:
+        xy = None if d.cell is None else self.grid.center(d.cell)
+        held = self.scene.held
+        question = {"hover": f"Should I put the {held} here?",
+                    "wait": f"Where should I put the {held}?"}.get(d.kind)
+        self.node.publish(Action(trial=t.trial, step=step, kind=d.kind, cell=d.cell, xy=xy,
+                                 question=question))
+
+    def publish_preview(self) -> None:
+        t = self.active
+        if t is None:
+            return
+        if t.dirty or self.preview is None:
+            self.preview = t.core.preview(t.window.observation()) if not t.window.empty \
+                else t.core.belief
+            t.dirty = False
+        self.node.publish(belief_message(t.trial, t.core.step_index, self.grid, self.preview,
+                                         False))
+
+
+def start(ctx: Context) -> Stop | None:
+    planner = Planner(ctx)
+    planner.wire()
+    return None
+
+
+SPEC = ProcessSpec(options=PlannerOptions, drivers={}, start=start)

@@ -1,0 +1,171 @@
+"""The planner process on a real bus. The test plays the person (pointing, yes/no) and the
+arm (it answers every arm command with an idle arm state at the commanded point)."""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import pytest
+
+from processes.planner.model import Grid
+from runtime.messages import (
+    Action,
+    ArmCommand,
+    ArmState,
+    Belief,
+    Expression,
+    Header,
+    Pointing,
+    Scene,
+    TrialControl,
+    TrialEvent,
+    decode,
+)
+from tests.harness import System
+
+pytestmark = pytest.mark.timeout(90)
+
+GRID = Grid((1.135, 1.88), (9, 15))
+HOME = (0.384, 1.769, 0.119)
+
+
+class Person:
+    """Points at `pointing_cell` while `pointing` is set, and answers hovers: yes over
+    `goal_cell`, no elsewhere."""
+
+    def __init__(self, system: System, goal_cell: tuple[int, int],
+                 pointing_cell: tuple[int, int]) -> None:
+        self.system = system
+        self.goal_cell = goal_cell
+        self.pointing_cell = pointing_cell
+        self.pointing = threading.Event()
+        self.answering = threading.Event()
+        self.answering.set()
+        assert system.node is not None
+        self.node = system.node
+        self.node.every(0.05, self.point)
+        self.node.subscribe(Action, self.on_action)
+
+    def point(self) -> None:
+        if self.pointing.is_set():
+            x, y = GRID.center(self.pointing_cell)
+            self.node.publish(Pointing(arm="right", origin=(1.6, 0.9, 1.3), target=(x + 0.02, y - 0.01),
+                                       confidence=0.9))
+
+    def on_action(self, msg: Action, header: Header) -> None:
+        if msg.kind == "hover" and self.answering.is_set():
+            yes = msg.cell == self.goal_cell
+            self.node.publish(Expression(text="yes" if yes else "no", affirm=yes))
+
+
+def play_arm(system: System) -> None:
+    """Answer each arm command at once: idle, done, the object held at the commanded point."""
+    assert system.node is not None
+    node = system.node
+
+    def on_command(cmd: ArmCommand, header: Header) -> None:
+        ee = HOME if cmd.xy is None else (cmd.xy[0], cmd.xy[1], 0.15)
+        node.publish(ArmState(joints={}, ee=ee, holding=cmd.kind != "place", busy=False,
+                              last_id=cmd.id, last_ok=True, error=None))
+
+    node.subscribe(ArmCommand, on_command)
+
+
+def start_planner(system: System, **options: Any) -> None:
+    # The test's arm reaches every cell, so the planner need not ask the clearance map.
+    system.deploy["processes"]["planner"] = {"step_period": 0.4, "horizon": 2, "width": 8,
+                                             "reachable_only": False, **options}
+    system.start("planner")
+    system.open()
+    system.wait_alive("planner")
+
+
+def test_pointing_and_yes_hover_then_place_there(system: System) -> None:
+    start_planner(system)
+    actions = system.inbox(Action)
+    beliefs = system.inbox(Belief)
+    events = system.inbox(TrialEvent)
+    goal = (3, 10)
+    person = Person(system, goal_cell=goal, pointing_cell=goal)
+    play_arm(system)
+    person.pointing.set()
+    system.publish(TrialControl(cmd="start", trial=7, config="GY", task="simple"))
+    assert events.get(lambda e: e.trial == 7 and e.kind == "started").step == 0
+    hover = actions.get(lambda a: a.trial == 7 and a.kind != "wait", timeout=30)
+    assert (hover.kind, hover.cell) == ("hover", goal)
+    placed = events.get(lambda e: e.trial == 7 and e.kind != "started", timeout=30)
+    assert placed.kind == "placed"
+    assert placed.xy == pytest.approx(GRID.center(goal))
+    assert placed.duration > 0 and placed.step >= 2
+    place = actions.get(lambda a: a.kind == "place")
+    assert place.cell == goal and place.trial == 7
+    # While the person pointed, previews (uncommitted) came before the first commitment,
+    # and the committed belief behind the place has its peak at the goal.
+    first_commit = next(i for i, (b, _) in enumerate(beliefs.items) if b.committed)
+    assert any(not b.committed and b.argmax == goal for b, _ in beliefs.items[:first_commit])
+    final = beliefs.get(lambda b: b.committed and b.step == place.step)
+    assert final.argmax == goal and final.p_max > 0.9 and final.confusion < 30
+
+
+def test_no_moves_the_next_hover_elsewhere_and_stop_aborts(system: System) -> None:
+    start_planner(system)
+    actions = system.inbox(Action)
+    events = system.inbox(TrialEvent)
+    commands = system.inbox(ArmCommand)
+    wrong = (5, 4)
+    person = Person(system, goal_cell=(1, 12), pointing_cell=wrong)
+    play_arm(system)
+    person.pointing.set()
+    system.publish(TrialControl(cmd="start", trial=3, config="GYR-HF", task="simple"))
+    first = actions.get(lambda a: a.kind == "hover", timeout=30)
+    assert first.cell == wrong
+    person.pointing.clear()  # the person only says "no" now
+    second = actions.get(lambda a: a.kind == "hover" and a.step > first.step, timeout=30)
+    assert second.cell != wrong
+    system.publish(TrialControl(cmd="stop", trial=3, config="GYR-HF", task="simple"))
+    aborted = events.get(lambda e: e.trial == 3 and e.kind != "started", timeout=10)
+    assert aborted.kind == "aborted"
+    kinds = [c.kind for c, _ in commands.items]
+    assert kinds[0] == "home" and "hover" in kinds
+
+
+def test_scene_queryable_and_ignored_messages_are_counted(system: System) -> None:
+    start_planner(system)
+    scenes = system.inbox(Scene)
+    assert system.node is not None
+    replies = system.node.query("scene", timeout=5)
+    assert replies, "no reply from the planner's scene queryable"
+    _, scene = decode(Scene, replies[0][1])
+    assert scene.grid == (9, 15) and scene.size == pytest.approx((1.135, 1.88))
+    assert [o.name for o in scene.objects] == ["bowl", "fork", "spoon", "cup"]
+    # Outside a trial: pointing, speech and a stop are ignored (and counted), nothing moves.
+    commands = system.inbox(ArmCommand)
+    system.publish(Pointing(arm="left", origin=(1.6, 0.9, 1.3), target=(0.5, 0.5), confidence=1.0))
+    system.publish(Expression(text="yes", affirm=True))
+    system.publish(TrialControl(cmd="stop", trial=42, config="G", task="simple"))
+    # A start after them is handled after them (one publisher, in order).
+    events = system.inbox(TrialEvent)
+    system.publish(TrialControl(cmd="start", trial=43, config="G", task="simple"))
+    events.get(lambda e: e.trial == 43 and e.kind == "started")
+    stats = system.stats("planner")
+    ignored = stats["ignored"]
+    assert ignored["pointing outside a trial"] == 1
+    assert ignored["expression outside a trial"] == 1
+    assert ignored["stop outside a trial"] == 1
+    system.publish(TrialControl(cmd="stop", trial=99, config="G", task="simple"))
+    system.publish(TrialControl(cmd="start", trial=43, config="G", task="simple"))
+    # No arm answers here, so the start's `home` is sent again with the same id (a command
+    # put before zenoh routed it would be lost); the wrong stop and repeated start send nothing.
+    home = commands.get(lambda c: c.kind == "home")
+    again = commands.get(lambda c: True, start=1, timeout=5)
+    assert (again.kind, again.id) == ("home", home.id)
+    system.publish(TrialControl(cmd="stop", trial=43, config="G", task="simple"))
+    events.get(lambda e: e.trial == 43 and e.kind == "aborted")
+    stats = system.stats("planner")
+    assert stats["ignored"]["stop for another trial"] == 1
+    assert stats["ignored"]["start of the trial already running"] == 1
+    sent = [c for c, _ in commands.items]
+    assert sent[-1].kind == "stop"
+    assert all((c.kind, c.id) == ("home", home.id) for c in sent[:-1])
+    assert len(scenes) >= 1
