@@ -4,23 +4,41 @@ The default keeps every byte on loopback: multicast scouting is off, each proces
 listens on an ephemeral loopback port and connects to the supervisor's router on
 a loopback port. Peers then find each other through the router (gossip) and talk
 directly.
+
+Secure mode (`bus.tls_dir`, see deploy/secure.toml and docs/security.md): every link is
+mutual TLS with the certificates of `placemate certs`, each process proving its name, and
+`bus.writers` makes the router admit a put on a listed key only from the listed names.
+The router can only filter what passes through it, so then every process is its client.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import zenoh
 
+from runtime.certs import NAME_RE, OPERATOR_IDENTITY, ROUTER_IDENTITY, ca_path, cert_path, key_path
+from runtime.messages import BY_KEY
+
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client", "router")
+PUT_MESSAGES = ["put", "delete"]
+OTHER_MESSAGES = ["declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token",
+                  "liveliness_query", "declare_liveliness_subscriber"]
+log = logging.getLogger("placemate.bus")
 
 
 @dataclass(frozen=True)
 class BusConfig:
-    """How a process joins the bus. `router_listen` is where the supervisor's router listens."""
+    """How a process joins the bus. `router_listen` is where the supervisor's router listens.
+
+    `tls_dir`: the folder `placemate certs` wrote; a process presents `<name>.pem`.
+    `writers`: key (under the namespace) -> the only certificate names that may put on it.
+    """
 
     mode: str = "peer"
     connect: tuple[str, ...] = (DEFAULT_ROUTER,)
@@ -28,11 +46,43 @@ class BusConfig:
     router_listen: tuple[str, ...] = (DEFAULT_ROUTER,)
     multicast: bool = False
     router_host: str = ""  # whose supervisor hosts the router ("" = any); see `placemate up --host`
+    # seconds a silent link is trusted before its peers count as gone (keep-alives every lease/4);
+    # zenoh's 10 s would let a cut link go unnoticed and deliver stale commands when it returns
+    lease: float = 10.0
     tls: dict[str, str] = field(default_factory=dict)
+    tls_dir: str = ""
+    writers: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"bus.mode must be one of {', '.join(MODES)}; got {self.mode!r}")
+        if not 0.1 <= self.lease <= 3600:
+            raise ValueError(f"bus.lease must be 0.1..3600 seconds; got {self.lease}")
+        if self.writers and not self.tls_dir:
+            raise ValueError("bus.writers needs bus.tls_dir: access control knows processes by their "
+                             "certificates (make them with `placemate certs DIR`)")
+        for k, names in self.writers.items():
+            if k not in BY_KEY:
+                raise ValueError(f"bus.writers: unknown key {k!r}; keys: {', '.join(BY_KEY)}")
+            if not names:
+                raise ValueError(f"bus.writers.{k!r}: name at least one process that may put on it")
+            for n in names:
+                if not NAME_RE.match(n):
+                    raise ValueError(f"bus.writers.{k!r}: {n!r} is not a process name (letters, digits, _ and -)")
+        if not self.tls_dir:
+            return
+        if self.mode == "peer":
+            raise ValueError('bus.mode must be "client" with bus.tls_dir: peers connect to each other directly, '
+                             "past the router and its access control, and only the router's certificate may "
+                             "accept connections")
+        for name in ("connect", "listen", "router_listen"):
+            for endpoint in getattr(self, name):
+                if not endpoint.startswith("tls/"):
+                    raise ValueError(f"bus.{name}: {endpoint!r} is not a tls/HOST:PORT endpoint, "
+                                     "which bus.tls_dir needs for every endpoint")
+        if self.mode == "client" and self.listen:
+            raise ValueError("bus.listen must be [] with bus.tls_dir: a listening client could be reached "
+                             "directly, past the router's access control")
 
     def as_router(self) -> BusConfig:
         """The config of the session that hosts the rendezvous point."""
@@ -43,27 +93,94 @@ class BusConfig:
             router_listen=self.router_listen,
             multicast=self.multicast,
             router_host=self.router_host,
+            lease=self.lease,
             tls=self.tls,
+            tls_dir=self.tls_dir,
+            writers=self.writers,
         )
 
 
-def zenoh_config(bus: BusConfig) -> zenoh.Config:
+def tls_identity(bus: BusConfig, name: str) -> str:
+    """The certificate a process presents: its own name's, else (the router) the
+    supervisor's, else the operator's (tools such as `placemate trial` and `status`)."""
+    folder = Path(bus.tls_dir)
+    candidates = [name] if NAME_RE.match(name) else []
+    candidates += [ROUTER_IDENTITY] if bus.mode == "router" else [OPERATOR_IDENTITY]
+    for c in candidates:
+        if cert_path(folder, c).is_file() and key_path(folder, c).is_file():
+            return c
+    looked = ", ".join(str(cert_path(folder, c)) for c in candidates)
+    raise ValueError(f"bus.tls_dir: no certificate for {name!r} (looked for {looked}); "
+                     f"make one with `placemate certs {folder} --name {name}`")
+
+
+def tls_section(bus: BusConfig, name: str) -> dict[str, Any]:
+    """transport/link/tls for mutual TLS with `name`'s certificate from `bus.tls_dir`."""
+    folder = Path(bus.tls_dir)
+    if not ca_path(folder).is_file():
+        raise ValueError(f"bus.tls_dir: {ca_path(folder)} not found; make the robot's certificates "
+                         f"with `placemate certs {folder}`")
+    identity = tls_identity(bus, name)
+    if identity != name:
+        log.info("%s presents the %s certificate", name, identity)
+    cert, key = str(cert_path(folder, identity)), str(key_path(folder, identity))
+    return {"root_ca_certificate": str(ca_path(folder)), "enable_mtls": True, "verify_name_on_connect": True,
+            "connect_certificate": cert, "connect_private_key": key,
+            "listen_certificate": cert, "listen_private_key": key}
+
+
+def access_control(bus: BusConfig, ns: str) -> dict[str, Any]:
+    """The router's rules: deny by default; anyone (with a certificate of the robot's CA)
+    may subscribe, query, reply and declare liveliness under the namespace and put on the
+    wire contract's keys; a key in `bus.writers` is put only by the names listed for it.
+    Only what enters the router (ingress) is filtered; what it forwards has passed."""
+    if not ns:
+        raise ValueError("access control needs the robot's namespace")
+    open_keys = [f"{ns}/{k}" for k in BY_KEY if k not in bus.writers]
+    rules: list[dict[str, Any]] = [
+        {"id": "observe", "permission": "allow", "flows": ["ingress", "egress"], "messages": OTHER_MESSAGES,
+         "key_exprs": [f"{ns}/**"]},
+        {"id": "forward", "permission": "allow", "flows": ["egress"], "messages": PUT_MESSAGES,
+         "key_exprs": [f"{ns}/**"]},
+        {"id": "publish", "permission": "allow", "flows": ["ingress"], "messages": PUT_MESSAGES,
+         "key_exprs": open_keys},
+    ]
+    subjects: list[dict[str, Any]] = [{"id": "anyone"}]
+    policies: list[dict[str, Any]] = [{"id": "everyone", "rules": ["observe", "forward", "publish"],
+                                       "subjects": ["anyone"]}]
+    for i, (k, names) in enumerate(sorted(bus.writers.items())):
+        rules.append({"id": f"write-{i}", "permission": "allow", "flows": ["ingress"], "messages": PUT_MESSAGES,
+                      "key_exprs": [f"{ns}/{k}"]})
+        subjects.append({"id": f"writers-{i}", "cert_common_names": list(names)})
+        policies.append({"id": f"writers-of-{i}", "rules": [f"write-{i}"], "subjects": [f"writers-{i}"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+def zenoh_config(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Config:
+    """The session config of process `name` (its certificate in secure mode) in namespace
+    `ns` (what the router's access control covers)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(bus.mode))
     conf.insert_json5("connect/endpoints", json.dumps(list(bus.connect)))
     conf.insert_json5("listen/endpoints", json.dumps(list(bus.listen)))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(bus.multicast))
+    conf.insert_json5("transport/link/tx/lease", str(int(bus.lease * 1000)))
     # Retry a not-yet-running router quickly so start-up order does not matter.
     conf.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}')
     conf.insert_json5("connect/timeout_ms", "-1")
     conf.insert_json5("connect/exit_on_failure", "false")
-    if bus.tls:
-        conf.insert_json5("transport/link/tls", json.dumps(bus.tls))
+    tls: dict[str, Any] = tls_section(bus, name) if bus.tls_dir else {}
+    tls.update(bus.tls)
+    if tls:
+        conf.insert_json5("transport/link/tls", json.dumps(tls))
+    if bus.writers and bus.mode == "router":
+        conf.insert_json5("access_control", json.dumps(access_control(bus, ns)))
     return conf
 
 
-def open_session(bus: BusConfig) -> zenoh.Session:
-    return zenoh.open(zenoh_config(bus))
+def open_session(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Session:
+    return zenoh.open(zenoh_config(bus, name, ns))
 
 
 def namespace(robot: str) -> str:

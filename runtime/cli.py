@@ -21,6 +21,7 @@ AREA_COMMANDS = {
     "hear": ("processes.speech.cli", "recognise and parse one audio file"),
     "track": ("processes.tracking.cli", "pointing targets found in a skeleton recording"),
     "faces": ("processes.face.cli", "render the face library (--sheet out.png)"),
+    "certs": ("runtime.certs", "generate a CA and one TLS certificate per process (deploy/secure.toml)"),
 }
 BENCHES = {
     "bus": "runtime.bench_bus",

@@ -282,6 +282,10 @@ def _process(name: str, table: Mapping[str, Any], where: str) -> ProcessConfig:
     option_keys = [f.name for f in dataclasses.fields(spec.options)]
     driver_keys = [f.name for f in dataclasses.fields(driver_cls)] if driver_cls else []
     own = ("driver", "enabled", "kind", "host", *RESTART_KEYS)
+    clash = set(own) & {*option_keys, *driver_keys}
+    if clash:  # a programming error in a process or driver, caught before it misroutes a key
+        raise ConfigError(where, f"{kind}'s options or driver {driver_name!r} reuse the process keys "
+                                 f"{', '.join(sorted(clash))}; rename them")
     for k in table:
         if k not in own and k not in option_keys and k not in driver_keys:
             allowed = ", ".join(sorted({*own, *option_keys, *driver_keys}))

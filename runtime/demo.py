@@ -36,7 +36,7 @@ def _display_address(deploy: Deploy, run_dir: Path, timeout: float = 10.0) -> st
         time.sleep(0.1)  # polling for a file another process writes
     face = deploy.processes.get("face")
     if face is not None and face.driver == "web":
-        return f"http://{face.driver_config.host}:{face.driver_config.port}/"
+        return f"http://{face.driver_config.bind}:{face.driver_config.port}/"
     return "(no web display in this deploy file)"
 
 

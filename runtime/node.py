@@ -49,7 +49,7 @@ class Node:
     def __init__(self, name: str, ns: str, bus: busmod.BusConfig) -> None:
         self.name = name
         self.ns = ns
-        self.session = busmod.open_session(bus)
+        self.session = busmod.open_session(bus, name, ns)
         # SimpleQueue is C-implemented: a hand-off costs a few microseconds. Its depth is
         # bounded by counting, so a flood from the network drops instead of growing memory.
         self._events: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()

@@ -112,7 +112,11 @@ def run(name: str, deploy_path: str, sets: Sequence[str] = (), run_dir: str = ""
     except ConfigError as e:
         log.error("bad configuration: %s", e)
         return EXIT_CONFIG
-    node = Node(name, deploy.ns, deploy.bus)
+    try:
+        node = Node(name, deploy.ns, deploy.bus)
+    except ValueError as e:  # the bus section names something that is not there (certificates)
+        log.error("bad configuration: %s", e)
+        return EXIT_CONFIG
     stop_fn: Stop | None = None
 
     def request_stop(*_: Any) -> None:

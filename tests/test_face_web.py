@@ -131,7 +131,7 @@ def test_a_taken_port_is_a_clear_error(tmp_path: Path) -> None:
             make_display(WebDisplayConfig(port=s.getsockname()[1]), run_dir=tmp_path)
 
 
-@pytest.mark.parametrize("field, value", [("port", 70000), ("jpeg_quality", 5), ("host", "")])
+@pytest.mark.parametrize("field, value", [("port", 70000), ("jpeg_quality", 5), ("bind", "")])
 def test_bad_web_config_names_the_field(field: str, value: Any) -> None:
     with pytest.raises(ValueError, match=field):
         WebDisplayConfig(**{field: value})
@@ -279,6 +279,7 @@ def wait_for_peak(tools: DevTools, cell: tuple[int, int], timeout: float) -> np.
 def test_a_browser_shows_the_live_belief_and_survives_a_restart(system: System) -> None:
     port = free_port()
     system.deploy["processes"]["face"] = {"driver": "web", "port": port}
+    system.deploy["processes"]["face"]["planner_sources"] = ["test"]  # the test plays the planner
     system.start("face")
     system.open()
     system.wait_alive("face")

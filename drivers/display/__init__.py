@@ -33,12 +33,12 @@ class Display(Protocol):
 
 @dataclass(frozen=True)
 class WebDisplayConfig:
-    """A page at http://host:port/ with the screen as an MJPEG stream and the status as text.
+    """A page at http://bind:port/ with the screen as an MJPEG stream and the status as text.
 
     `port = 0` picks a free port; the address in use is logged and written to
     `address_file` (default `<run dir>/<process>.url`)."""
 
-    host: str = "127.0.0.1"
+    bind: str = "127.0.0.1"
     port: int = 8765
     jpeg_quality: int = 85
     address_file: str = ""
@@ -48,8 +48,8 @@ class WebDisplayConfig:
             raise ValueError(f"port: must be 0..65535 (0 picks a free port); got {self.port}")
         if not 10 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality: must be 10..100; got {self.jpeg_quality}")
-        if not self.host:
-            raise ValueError("host: give an address to listen on, e.g. 127.0.0.1")
+        if not self.bind:
+            raise ValueError("bind: give an address to listen on, e.g. 127.0.0.1")
 
 
 @dataclass(frozen=True)

@@ -201,9 +201,9 @@ class WebDisplay:
         self.hub = FrameHub(config.jpeg_quality)
         self.log = log
         try:
-            self._server = _Server((config.host, config.port), self.hub, log)
+            self._server = _Server((config.bind, config.port), self.hub, log)
         except OSError as e:
-            raise OSError(f"port: cannot listen on {config.host}:{config.port} ({e.strerror}); "
+            raise OSError(f"port: cannot listen on {config.bind}:{config.port} ({e.strerror}); "
                           "choose another port, or 0 for a free one") from None
         host, port = str(self._server.server_address[0]), int(self._server.server_address[1])
         shown = f"[{host}]" if ":" in host else host
