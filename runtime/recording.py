@@ -94,8 +94,8 @@ def record(a: argparse.Namespace) -> int:
                 rec.add(key, data)
 
         client.node.subscribe_raw("**", add)
-        print(f"recording {deploy.ns}/** to {out_path} "
-              f"({'for %.1f s' % a.duration if a.duration else 'until Ctrl-C'})", file=sys.stderr)
+        until = f"for {a.duration:.1f} s" if a.duration else "until Ctrl-C"
+        print(f"recording {deploy.ns}/** to {out_path} ({until})", file=sys.stderr)
         started = time.monotonic()
         while not stop.wait(1.0):
             if a.duration and time.monotonic() - started >= a.duration:
