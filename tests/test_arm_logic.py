@@ -3,6 +3,7 @@ and the motion model."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -20,7 +21,7 @@ from drivers.arm.motion import (
     joint_waypoints,
     motion_time,
 )
-from processes.arm.logic import BUSY, NOT_HOLDING, ArmCore, check_xy, safer_target
+from processes.arm.logic import BUSY, NOT_HOLDING, ArmCore, Completed, check_xy, safer_target
 from runtime.messages import ArmCommand, ArmState, Header, decode, encode
 
 SIZE = (1.135, 1.88)
@@ -167,12 +168,13 @@ def test_one_motion_at_a_time_and_rejections_change_nothing(ops: list[object], h
     valid = np.zeros((9, 15), dtype=bool)
     valid[1:4, 5:12] = True
     core = core_with(valid)
-    for op in ops:
+    for i, op in enumerate(ops):
         if not isinstance(op, ArmCommand):
             if core.busy:
                 core.done(MotionResult("hover", True, target=core.target))
             assert not core.busy and core.running_id is None
             continue
+        op = ArmCommand(i, op.kind, op.xy)  # an id names one command; repeats: tested below
         before = (core.busy, core.running_id, core.target)
         d = core.command(op, holding)
         assert core.last_id == op.id
@@ -187,3 +189,39 @@ def test_one_motion_at_a_time_and_rejections_change_nothing(ops: list[object], h
         else:
             assert not core.last_ok and core.error
             assert (core.busy, core.running_id, core.target) == before
+
+
+def test_a_repeated_id_is_not_executed_twice() -> None:
+    core = core_with()
+    assert core.command(ArmCommand(1, "hover", (0.3, 0.9)), holding=True).action == "start"
+    # A resend of the running command changes nothing (it is not "busy: failed").
+    assert core.command(ArmCommand(1, "hover", (0.3, 0.9)), holding=True).action == "none"
+    assert core.busy and core.last_ok and core.last_id == 1
+    record = core.done(MotionResult("hover", True, target=(0.31, 0.9)))
+    assert record == Completed(1, "hover", True, None, (0.31, 0.9), None)
+    core.command(ArmCommand(2, "place", (0.3, 0.9)), holding=True)
+    core.done(MotionResult("place", False, "IK failed", target=(0.3, 0.9)))
+    # A resend of a completed command is answered with its result, without moving.
+    d = core.command(ArmCommand(1, "hover", (0.3, 0.9)), holding=True)
+    assert (d.action, d.kind) == ("none", "hover")
+    assert (core.last_id, core.last_ok, core.error, core.target) == (1, True, None, (0.31, 0.9))
+    d = core.command(ArmCommand(2, "place", (0.3, 0.9)), holding=True)
+    assert d.action == "none" and (core.last_id, core.last_ok, core.error) == (2, False, "IK failed")
+    assert core.command(ArmCommand(3, "hover", (0.3, 0.9)), holding=True).action == "start"
+
+
+def test_a_restarted_core_reports_its_last_completed_command() -> None:
+    records = [Completed(5, "hover", True, None, (0.3, 0.9), None),
+               Completed(6, "place", True, None, (0.3, 0.9), (0.301, 0.899))]
+    again = [Completed.from_json(json.loads(json.dumps(r.to_json()))) for r in records]
+    assert again == records
+    core = ArmCore(SIZE, None, again)
+    assert (core.last_id, core.last_ok, core.placed, core.busy) == (6, True, (0.301, 0.899), False)
+    assert core.command(ArmCommand(5, "hover", (0.3, 0.9)), holding=True).action == "none"
+    assert core.last_id == 5
+    assert core.command(ArmCommand(7, "home", None), holding=True).action == "start"
+    for bad, field in (({"id": "5", "kind": "hover", "ok": True}, "id"),
+                       ({"id": 5, "kind": "hover", "ok": True, "target": [1.0]}, "target"),
+                       ([1, 2], "map")):
+        with pytest.raises(ValueError, match=field):
+            Completed.from_json(bad)

@@ -2,16 +2,26 @@
 
 Commands are decoded here rather than by the node so that a malformed one (a NaN, a
 missing xy) is answered on `arm/state` with the reason, as well as counted as rejected.
+
+Every completed command is appended to `<run dir>/arm-completed.jsonl` (fsynced before the
+state reporting it goes out). After a restart the arm reads it back: its first state reports
+the last completed command, and a commander's resend of a completed id is answered from
+the record instead of being executed twice. A command that was running when the arm died
+never completed, so its resend runs it (the driver starts from its real state: a restarted
+pybullet simulation is at neutral holding a fresh box).
 """
 
 from __future__ import annotations
 
+import json
+import logging
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from drivers.arm import FileArmConfig, PybulletArmConfig
-from processes.arm.logic import ArmCore
+from processes.arm.logic import MAX_COMPLETED, ArmCore, Completed
 from runtime.messages import ArmCommand, MessageError, decode
 from runtime.process import Context, ProcessSpec, Stop
 
@@ -19,6 +29,7 @@ if TYPE_CHECKING:
     from drivers.arm.interface import Arm, MotionResult
 
 STATE_PERIOD_S = 0.05
+COMPLETED_FILE = "arm-completed.jsonl"
 
 
 @dataclass(frozen=True)
@@ -26,14 +37,20 @@ class ArmOptions:
     """hover_height: the held box's bottom above the table while hovering (m);
     safer_actions: move targets to the nearest cell of the clearance map;
     base: the robot's base frame origin in the table frame (m);
-    cache_dir: where the clearance map is cached ("" = <run dir>/../cache)."""
+    cache_dir: where the clearance map is cached ("" = <run dir>/../cache);
+    command_sources: the processes whose `arm/command` the arm obeys (empty: anyone's).
+    A command from any other publisher is rejected and counted without touching the
+    arm or its reported state; `placemate pub` publishes as "pub"."""
 
     hover_height: float = 0.15
     safer_actions: bool = True
     base: tuple[float, float, float] = (-0.25, 0.94, -0.10)
     cache_dir: str = ""
+    command_sources: tuple[str, ...] = ("planner",)
 
     def __post_init__(self) -> None:
+        if not all(isinstance(s, str) and 0 < len(s) <= 64 for s in self.command_sources):
+            raise ValueError("command_sources: process names (1..64 characters), e.g. [\"planner\"]")
         from drivers.arm.kinematics import ArmGeometry
 
         ArmGeometry(base=self.base, hover_height=self.hover_height)  # raises naming the field
@@ -53,7 +70,12 @@ def start(ctx: Context) -> Stop | None:
                  clearance.valid.size, 100 * clearance.fraction)
     arm: Arm = make_arm(ctx.driver, table=table, scene=scene, geometry=geometry,
                         run_dir=ctx.run_dir, clearance=clearance)
-    core = ArmCore(table.size, clearance.valid if opts.safer_actions else None)
+    record_path = ctx.run_dir / COMPLETED_FILE
+    completed = load_completed(record_path, ctx.log)
+    if completed:
+        ctx.log.info("restarted: %d completed commands on record, the last %d (%s)", len(completed),
+                     completed[-1].id, completed[-1].kind)
+    core = ArmCore(table.size, clearance.valid if opts.safer_actions else None, completed)
     node = ctx.node
 
     def publish_state() -> None:
@@ -61,7 +83,9 @@ def start(ctx: Context) -> Stop | None:
         node.publish(core.state(arm.joint_angles(), ee, arm.holding()))
 
     def finished(result: MotionResult) -> None:
-        core.done(result)
+        record = core.done(result)
+        if record is not None:
+            append_completed(record_path, record)
         if not result.ok:
             ctx.log.info("%s ended: %s", result.kind, result.error)
         publish_state()
@@ -80,15 +104,22 @@ def start(ctx: Context) -> Stop | None:
                 arm.place(decision.xy, on_done)
             else:
                 arm.move_to_neutral(on_done)
+        elif decision.kind:
+            ctx.log.info("command %s (%s) was completed before; reporting its result again", cmd.id,
+                         decision.kind)
         elif not core.last_ok:
             ctx.log.info("command %s rejected: %s", cmd.id, core.error)
         publish_state()
 
     def on_raw(_key: str, data: bytes) -> None:
+        src = _source(data)
+        if opts.command_sources and src not in opts.command_sources:
+            node.reject(ArmCommand.KEY, src, f"src: only {', '.join(opts.command_sources)} may command the arm")
+            return
         try:
             _, cmd = decode(ArmCommand, data)
         except MessageError as e:
-            node.reject(ArmCommand.KEY, _source(data), str(e))
+            node.reject(ArmCommand.KEY, src, str(e))
             core.reject(_command_id(data), f"bad command: {e}")
             publish_state()
             return
@@ -98,6 +129,29 @@ def start(ctx: Context) -> Stop | None:
     node.every(STATE_PERIOD_S, publish_state)
     publish_state()
     return arm.close
+
+
+def load_completed(path: Path, log: logging.Logger) -> list[Completed]:
+    """The completed commands on record, oldest first; a torn or foreign line is skipped."""
+    try:
+        lines = path.read_text().splitlines()[-MAX_COMPLETED:]
+    except FileNotFoundError:
+        return []
+    records = []
+    for n, line in enumerate(lines, 1):
+        try:
+            records.append(Completed.from_json(json.loads(line)))
+        except ValueError as e:  # json.JSONDecodeError is a ValueError
+            log.warning("%s: skipping line %d of the last %d: %s", path, n, len(lines), e)
+    return records
+
+
+def append_completed(path: Path, record: Completed) -> None:
+    """Append one record and fsync it: it is on disk before any state reports it done."""
+    with open(path, "a") as f:
+        f.write(json.dumps(record.to_json()) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def _unpacked(data: bytes) -> dict[str, object]:
