@@ -28,7 +28,7 @@ from runtime.client import Client, Inbox
 from runtime.messages import Message
 from runtime.node import Node
 
-__all__ = ["REPO", "Inbox", "System", "free_port", "system", "to_toml"]
+__all__ = ["REPO", "Inbox", "System", "free_port", "robot_deploy", "system", "to_toml"]
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -59,6 +59,20 @@ def to_toml(d: dict[str, Any], prefix: str = "") -> str:
         for item in items:
             out += f"\n[[{prefix}{k}]]\n" + to_toml(item, f"{prefix}{k}.")
     return out
+
+
+def robot_deploy(**process_overrides: dict[str, Any]) -> dict[str, Any]:
+    """deploy/sim.toml for a test (the System adds its own bus and namespace): the face on a
+    free port, and `process_overrides` merged into the processes' tables."""
+    import tomllib
+
+    d = tomllib.loads((REPO / "deploy" / "sim.toml").read_text())
+    d.pop("bus", None)
+    d.pop("robot", None)
+    d["processes"]["face"]["port"] = 0
+    for name, table in process_overrides.items():
+        d["processes"].setdefault(name, {}).update(table)
+    return d
 
 
 class System:
