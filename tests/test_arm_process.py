@@ -25,7 +25,8 @@ TABLE = TableConfig()
 
 def start_arm(system: System, tmp_path: Path, *sets: str, time_scale: float = 5.0) -> Inbox[ArmState]:
     system.deploy["processes"]["arm"] = {"time_scale": time_scale,
-                                         "cache_dir": str(tmp_path / "cache")}
+                                         "cache_dir": str(tmp_path / "cache"),
+                                         "command_sources": ["test"]}
     system.start("arm", *sets)
     system.open()
     states = system.inbox(ArmState)

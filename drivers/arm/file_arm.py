@@ -5,7 +5,8 @@ Each command becomes one JSON line (written when it starts, flushed at once):
 `duration` is `motion.motion_time(...)` in simulated seconds, and a `stop` line records
 what it interrupted. The motion reports done after duration / time_scale wall seconds.
 The tool point moves in a straight line meanwhile; joints are not modelled (reported
-empty). The gripper empties on `place` and takes a new object on `home`.
+empty). The gripper empties on `place` and takes a new object on `home`. While paused
+the tool point holds where it is and the modelled end moves back by the time paused.
 """
 
 from __future__ import annotations
@@ -25,8 +26,10 @@ from drivers.arm.motion import motion_time
 DOWN_QUATERNION = (1.0, 0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True)
+@dataclass
 class _Running:
+    """The motion in progress; its mutable fields change only under the arm's lock."""
+
     kind: str
     start: tuple[float, float, float]
     end: tuple[float, float, float]
@@ -34,7 +37,14 @@ class _Running:
     wall_duration: float
     result: MotionResult
     on_done: Done
-    cancel: threading.Event
+    cancelled: bool = False
+    paused_at: float | None = None  # monotonic time the running pause began
+    paused_total: float = 0.0  # wall seconds of the pauses that ended
+
+    def moving_time(self, now: float) -> float:
+        """Wall seconds the motion has been moving (not paused) by `now`."""
+        held = self.paused_total + (0.0 if self.paused_at is None else now - self.paused_at)
+        return now - self.wall_start - held
 
 
 class FileArm:
@@ -46,6 +56,7 @@ class FileArm:
         path.parent.mkdir(parents=True, exist_ok=True)
         self._file: TextIO = path.open("a", encoding="utf-8")
         self._lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)  # stop, pause, resume wake the timer
         self._position = geometry.home_point
         self._holding = True
         self._running: _Running | None = None
@@ -65,12 +76,18 @@ class FileArm:
             self._write({"kind": kind, "xy": None if xy is None else list(xy), "start": list(start),
                          "end": list(end), "duration": duration, "time_scale": self.config.time_scale})
             run = _Running(kind, start, end, time.monotonic(), duration / self.config.time_scale,
-                           result, on_done, threading.Event())
+                           result, on_done)
             self._running = run
 
         def finish() -> None:
-            stopped = run.cancel.wait(run.wall_duration)
-            with self._lock:
+            with self._changed:
+                while not run.cancelled:
+                    left = None if run.paused_at is not None else run.wall_duration - run.moving_time(
+                        time.monotonic())
+                    if left is not None and left <= 0:
+                        break
+                    self._changed.wait(left)
+                stopped = run.cancelled
                 if stopped:
                     self._position = self._current_position()
                     out = MotionResult(kind, False, "stopped", result.target,
@@ -87,7 +104,7 @@ class FileArm:
     def _progress(self, run: _Running) -> float:
         if run.wall_duration <= 0:
             return 1.0
-        return min(1.0, (time.monotonic() - run.wall_start) / run.wall_duration)
+        return min(1.0, run.moving_time(time.monotonic()) / run.wall_duration)
 
     def _current_position(self) -> tuple[float, float, float]:
         run = self._running
@@ -146,14 +163,31 @@ class FileArm:
             self._write({"kind": "stop", "xy": None, "start": list(here), "end": list(here),
                          "duration": 0.0, "time_scale": self.config.time_scale,
                          "interrupted": None if run is None else run.kind})
-        if run is not None:
-            run.cancel.set()
+            if run is not None:
+                run.cancelled = True
+                self._changed.notify_all()
+
+    def pause(self) -> None:
+        with self._changed:
+            run = self._running
+            if run is not None and run.paused_at is None:
+                run.paused_at = time.monotonic()
+                self._changed.notify_all()
+
+    def resume(self) -> None:
+        with self._changed:
+            run = self._running
+            if run is not None and run.paused_at is not None:
+                run.paused_total += time.monotonic() - run.paused_at
+                run.paused_at = None
+                self._changed.notify_all()
 
     def close(self) -> None:
-        run = self._running
-        if run is not None:
-            run.cancel.set()
-        with self._lock:
+        with self._changed:
+            run = self._running
+            if run is not None:
+                run.cancelled = True
+                self._changed.notify_all()
             if not self._file.closed:
                 self._file.close()
 

@@ -4,7 +4,9 @@ fits (`joint_names`, `joint_angles`, `endpoint_pose`, `move_to_neutral`, the gri
 
 Motions are asynchronous: a driver runs them on its own thread and calls `on_done` from
 that thread when the motion ends (the process hands the result to its loop). One motion
-at a time; `stop()` halts the running one promptly.
+at a time; `stop()` halts the running one promptly. `pause()` holds the running motion
+where it is (nothing moves, its simulated time does not advance) until `resume()`, which
+carries on from there as if the pause had not happened; `stop()` also ends a paused motion.
 """
 
 from __future__ import annotations
@@ -58,5 +60,13 @@ class Arm(Protocol):
         ...
 
     def stop(self) -> None: ...
+
+    def pause(self) -> None:
+        """Hold the running motion still until `resume()` or `stop()`; idle: no effect."""
+        ...
+
+    def resume(self) -> None:
+        """Carry on with a paused motion from where it was held; otherwise no effect."""
+        ...
 
     def close(self) -> None: ...

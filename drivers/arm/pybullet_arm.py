@@ -4,7 +4,9 @@ All pybullet calls happen on the driver's own thread, which runs one motion at a
 IK (iterated and checked, see `sim.BaxterSim.solve_ik`), then quintic joint-space moves
 within the velocity limits, stepped every `CONTROL_DT` of simulated time and paced to
 `time_scale` x real time. The loop thread only reads an immutable snapshot of the arm.
-`stop()` wakes the pacing wait, so a motion halts within one control step.
+`stop()` wakes the pacing wait, so a motion halts within one control step. `pause()` makes
+the next control step wait (nothing is stepped, so the arm and the world hold still) until
+`resume()` or `stop()`; the pacing clock is shifted by the time held.
 """
 
 from __future__ import annotations
@@ -64,6 +66,8 @@ class PybulletArm:
         self.clearance = clearance
         self._jobs: queue.Queue[Callable[[], None] | None] = queue.Queue()
         self._stop = threading.Event()
+        self._pause = threading.Condition()
+        self._paused = False
         self._ready = threading.Event()
         self._failure: Exception | None = None
         self._sim: BaxterSim | None = None
@@ -116,6 +120,7 @@ class PybulletArm:
 
     def _submit(self, kind: str, body: Callable[[_Motion], MotionResult], on_done: Done) -> None:
         self._stop.clear()
+        self._set_paused(False)  # a pause holds the running motion only, never the next one
 
         def job() -> None:
             motion = _Motion(self)
@@ -240,9 +245,22 @@ class PybulletArm:
 
     def stop(self) -> None:
         self._stop.set()
+        self._set_paused(False)
+
+    def pause(self) -> None:
+        self._set_paused(True)
+
+    def resume(self) -> None:
+        self._set_paused(False)
+
+    def _set_paused(self, paused: bool) -> None:
+        with self._pause:
+            self._paused = paused
+            self._pause.notify_all()
 
     def close(self) -> None:
         self._stop.set()
+        self._set_paused(False)
         self._jobs.put(None)
         self._thread.join(timeout=5.0)
 
@@ -270,8 +288,19 @@ class _Motion:
         ahead = self.elapsed / self.arm.config.time_scale - (time.monotonic() - self.wall_start)
         if ahead > 0.002:
             self.arm._stop.wait(ahead)
+        if self.arm._paused:
+            self._hold()
         if self.arm._stop.is_set():
             raise Stopped
+
+    def _hold(self) -> None:
+        """Wait while paused (stop() and close() unpause); the time held is not motion time."""
+        began = time.monotonic()
+        arm = self.arm
+        with arm._pause:
+            while arm._paused and not arm._stop.is_set():
+                arm._pause.wait()
+        self.wall_start += time.monotonic() - began
 
     def move(self, q: np.ndarray) -> None:
         q0 = self.sim.arm_angles()

@@ -98,7 +98,9 @@ class ArmCore:
 
     A command id names one command: a repeat of the running one changes nothing, and a
     repeat of a completed one (a commander resending after its own or the arm's restart)
-    is answered with that command's result without moving again."""
+    is answered with that command's result without moving again. While `refusing` is set
+    (the commander is gone) new motions are rejected with it; stop and a repeat of the
+    running id are still taken."""
 
     def __init__(self, size: tuple[float, float], valid: np.ndarray | None,
                  completed: Iterable[Completed] = ()) -> None:
@@ -113,6 +115,7 @@ class ArmCore:
         self.error: str | None = None
         self.target: tuple[float, float] | None = None
         self.placed: tuple[float, float] | None = None
+        self.refusing: str | None = None  # why new motions are refused (the commander is gone)
         for record in completed:
             self._remember(record)
             self._report(record)
@@ -145,6 +148,8 @@ class ArmCore:
             return Decision("stop")
         if self.busy and cmd.id == self.running_id:
             return Decision("none")
+        if self.refusing is not None:
+            return self.reject(cmd.id, self.refusing)
         if self.busy:
             return self.reject(cmd.id, BUSY)
         record = self.completed.get(cmd.id)

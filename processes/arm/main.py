@@ -9,14 +9,21 @@ the last completed command, and a commander's resend of a completed id is answer
 the record instead of being executed twice. A command that was running when the arm died
 never completed, so its resend runs it (the driver starts from its real state: a restarted
 pybullet simulation is at neutral holding a fresh box).
+
+The arm watches its commander's liveliness. When the commander's token goes (a crash, a cut
+link), the running motion is paused where it is and new motions are refused; when it comes
+back (its token, or a command from it) the motion resumes, so the commander sees the same
+command finish. After `hold_timeout` seconds gone the motion is stopped for good.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import os
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -40,17 +47,28 @@ class ArmOptions:
     cache_dir: where the clearance map is cached ("" = <run dir>/../cache);
     command_sources: the processes whose `arm/command` the arm obeys (empty: anyone's).
     A command from any other publisher is rejected and counted without touching the
-    arm or its reported state; `placemate pub` publishes as "pub"."""
+    arm or its reported state; `placemate pub` publishes as "pub";
+    commander: the process whose liveliness the arm watches ("" = nobody): while it is gone
+    the running motion is paused and new motions are refused;
+    hold_timeout: seconds the commander may be gone before the paused motion is stopped."""
 
     hover_height: float = 0.15
     safer_actions: bool = True
     base: tuple[float, float, float] = (-0.25, 0.94, -0.10)
     cache_dir: str = ""
     command_sources: tuple[str, ...] = ("planner",)
+    commander: str = "planner"
+    hold_timeout: float = 20.0
 
     def __post_init__(self) -> None:
         if not all(isinstance(s, str) and 0 < len(s) <= 64 for s in self.command_sources):
             raise ValueError("command_sources: process names (1..64 characters), e.g. [\"planner\"]")
+        if not isinstance(self.commander, str) or len(self.commander) > 64:
+            raise ValueError("commander: a process name (up to 64 characters), e.g. \"planner\", or \"\" for nobody")
+        if not (isinstance(self.hold_timeout, int | float) and math.isfinite(self.hold_timeout)
+                and self.hold_timeout > 0):
+            raise ValueError("hold_timeout: seconds (> 0) the commander may be gone, e.g. 20.0; "
+                             f"got {self.hold_timeout!r}")
         from drivers.arm.kinematics import ArmGeometry
 
         ArmGeometry(base=self.base, hover_height=self.hover_height)  # raises naming the field
@@ -77,12 +95,16 @@ def start(ctx: Context) -> Stop | None:
                      completed[-1].id, completed[-1].kind)
     core = ArmCore(table.size, clearance.valid if opts.safer_actions else None, completed)
     node = ctx.node
+    hold = CommanderHold()
 
     def publish_state() -> None:
         ee, _ = arm.endpoint_pose()
         node.publish(core.state(arm.joint_angles(), ee, arm.holding()))
 
     def finished(result: MotionResult) -> None:
+        if hold.stop_reason is not None and not result.ok:
+            result = replace(result, error=hold.stop_reason)
+        hold.stop_reason = None
         record = core.done(result)
         if record is not None:
             append_completed(record_path, record)
@@ -116,6 +138,9 @@ def start(ctx: Context) -> Stop | None:
         if opts.command_sources and src not in opts.command_sources:
             node.reject(ArmCommand.KEY, src, f"src: only {', '.join(opts.command_sources)} may command the arm")
             return
+        if src == opts.commander:
+            # Its command may overtake its liveliness token: either means it is back.
+            commander_back()
         try:
             _, cmd = decode(ArmCommand, data)
         except MessageError as e:
@@ -125,10 +150,71 @@ def start(ctx: Context) -> Stop | None:
             return
         on_command(cmd)
 
+    def commander_gone() -> None:
+        hold.gone()
+        ctx.log.warning("commander %s gone; holding", opts.commander)
+        core.refusing = f"commander gone: {opts.commander} is not alive"
+        if core.busy:
+            arm.pause()
+        episode = hold.holds
+        node.after(opts.hold_timeout, lambda: hold_expired(episode))
+        publish_state()
+
+    def commander_back() -> None:
+        away = hold.back()
+        if away is None:
+            return
+        ctx.log.info("%s back after %.1f s; resuming", opts.commander, away)
+        core.refusing = None
+        arm.resume()
+
+    def hold_expired(episode: int) -> None:
+        if hold.gone_since is None or hold.holds != episode:
+            return  # the commander came back (and perhaps went again) in the meantime
+        if core.busy:
+            hold.stop_reason = f"stopped: {opts.commander} gone for more than {opts.hold_timeout:g} s"
+            ctx.log.warning("%s", hold.stop_reason)
+            arm.stop()
+
+    def on_alive(process: str, alive: bool) -> None:
+        if not opts.commander or process != opts.commander:
+            return
+        if alive:
+            commander_back()
+        elif hold.gone_since is None:
+            commander_gone()
+        hold.alive = alive  # after the pause: stats that say "gone" imply the arm holds
+
     node.subscribe_raw(ArmCommand.KEY, on_raw)
+    if opts.commander:
+        node.watch_alive(on_alive)
+    node.serve_stats(lambda: {"commander_alive": hold.alive, "holds": hold.holds})
     node.every(STATE_PERIOD_S, publish_state)
     publish_state()
     return arm.close
+
+
+class CommanderHold:
+    """The commander's liveliness as the arm sees it and the hold while it is gone.
+    Only the loop thread changes it; the stats queryable reads `alive` and `holds`."""
+
+    def __init__(self) -> None:
+        self.alive = False
+        self.holds = 0  # times the commander went while the arm watched it
+        self.gone_since: float | None = None
+        self.stop_reason: str | None = None  # the error for the motion the hold timeout stops
+
+    def gone(self) -> None:
+        self.gone_since = time.monotonic()
+        self.holds += 1
+
+    def back(self) -> float | None:
+        """Seconds the commander was gone, or None if it was not."""
+        if self.gone_since is None:
+            return None
+        away = time.monotonic() - self.gone_since
+        self.gone_since = None
+        return away
 
 
 def load_completed(path: Path, log: logging.Logger) -> list[Completed]:
