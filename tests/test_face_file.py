@@ -46,6 +46,7 @@ def frames_in(video: Path) -> list[np.ndarray]:
 def test_the_file_driver_writes_a_playable_mp4_with_a_frame_per_belief(system: System, tmp_path: Path) -> None:
     video = tmp_path / "out" / "session.mp4"
     system.deploy["processes"]["face"] = {"driver": "file", "path": str(video), "fps": 5.0}
+    system.deploy["processes"]["face"]["planner_sources"] = ["test"]  # the test plays the planner
     proc = system.start("face")
     system.open()
     system.wait_alive("face")
@@ -68,6 +69,7 @@ def test_the_file_driver_writes_a_playable_mp4_with_a_frame_per_belief(system: S
 def test_a_bad_belief_is_counted_and_no_frame_is_written(system: System, tmp_path: Path) -> None:
     video = tmp_path / "v.mp4"
     system.deploy["processes"]["face"] = {"driver": "file", "path": str(video)}
+    system.deploy["processes"]["face"]["planner_sources"] = ["test"]  # the test plays the planner
     system.start("face")
     system.open()
     system.wait_alive("face")
@@ -84,6 +86,7 @@ def test_a_bad_belief_is_counted_and_no_frame_is_written(system: System, tmp_pat
 
 def test_a_bad_driver_field_is_a_configuration_error(system: System, tmp_path: Path) -> None:
     system.deploy["processes"]["face"] = {"driver": "file", "format": "gif"}
+    system.deploy["processes"]["face"]["planner_sources"] = ["test"]  # the test plays the planner
     proc = system.start("face")
     assert proc.wait(timeout=30) == 2
     log = system.log_tail("face")
@@ -96,6 +99,7 @@ def test_png_frames_follow_the_trials_configuration(system: System, tmp_path: Pa
 
     folder = tmp_path / "frames"
     system.deploy["processes"]["face"] = {"driver": "file", "format": "png", "path": str(folder)}
+    system.deploy["processes"]["face"]["planner_sources"] = ["test"]  # the test plays the planner
     system.start("face")
     system.open()
     system.wait_alive("face")
@@ -126,6 +130,7 @@ def test_a_placement_is_recorded_with_the_pleased_face(system: System, tmp_path:
     folder = tmp_path / "frames"
     system.deploy["processes"]["face"] = {"driver": "file", "format": "png", "path": str(folder),
                                           "transition_s": 0.0}
+    system.deploy["processes"]["face"]["planner_sources"] = ["test"]  # the test plays the planner
     system.start("face")
     system.open()
     system.wait_alive("face")
@@ -149,6 +154,7 @@ def test_a_new_scene_redraws_the_table(system: System, tmp_path: Path) -> None:
     folder = tmp_path / "frames"
     system.deploy["processes"]["face"] = {"driver": "file", "format": "png", "path": str(folder),
                                           "initial": "H"}
+    system.deploy["processes"]["face"]["planner_sources"] = ["test"]  # the test plays the planner
     system.start("face")
     system.open()
     system.wait_alive("face")

@@ -42,17 +42,25 @@ SCENE_QUERY_TIMEOUT_S = 2.0
 class FaceOptions:
     """`initial`: what to show before the first trial names its configuration ("HF" heat
     map and face, "H" heat map, "none"); `transition_s`: how long a change of emotion
-    takes; `warm`: draw the whole face library at start."""
+    takes; `warm`: draw the whole face library at start; `planner_sources` and
+    `arm_sources`: whose beliefs, actions, scenes and trial events (the planner's) and arm
+    states (the arm's) are shown (others are rejected and counted; empty: anyone's).
+    `trial/control` is taken from anyone: whoever starts a trial is a user."""
 
     initial: str = "HF"
     transition_s: float = 0.3
     warm: bool = True
+    planner_sources: tuple[str, ...] = ("planner",)
+    arm_sources: tuple[str, ...] = ("arm",)
 
     def __post_init__(self) -> None:
         if self.initial not in MODES:
             raise ValueError(f"initial: must be one of {', '.join(MODES)}; got {self.initial!r}")
         if not 0.0 <= self.transition_s <= 5.0:
             raise ValueError(f"transition_s: must be 0..5 seconds; got {self.transition_s}")
+        for name in ("planner_sources", "arm_sources"):
+            if not all(isinstance(s, str) and 0 < len(s) <= 64 for s in getattr(self, name)):
+                raise ValueError(f"{name}: process names (1..64 characters), e.g. [\"planner\"]")
 
 
 def deploy_scene(ctx: Context) -> Scene:
@@ -119,12 +127,13 @@ def start(ctx: Context) -> Stop | None:
                     changed()
         return handler
 
-    node.subscribe(Belief, on_belief)
-    node.subscribe(Scene, on(state.on_scene))
-    node.subscribe(ArmState, on(state.on_arm_state))
-    node.subscribe(Action, on(state.on_action))
+    planner, arm = options.planner_sources, options.arm_sources
+    node.subscribe(Belief, on_belief, sources=planner)
+    node.subscribe(Scene, on(state.on_scene), sources=planner)
+    node.subscribe(ArmState, on(state.on_arm_state), sources=arm)
+    node.subscribe(Action, on(state.on_action), sources=planner)
     node.subscribe(TrialControl, on(state.on_control))
-    node.subscribe(TrialEvent, on(state.on_event, record=True))
+    node.subscribe(TrialEvent, on(state.on_event, record=True), sources=planner)
 
     def ask_scene() -> None:
         for _, data in node.query(Scene.KEY, timeout=SCENE_QUERY_TIMEOUT_S):

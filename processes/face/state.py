@@ -97,7 +97,8 @@ class DisplayState:
         return changed
 
     def on_control(self, msg: TrialControl) -> bool:
-        if msg.cmd == "start":
+        # A repeated start of the shown trial changes nothing (as at the planner).
+        if msg.cmd == "start" and not (msg.trial == self.trial and msg.config == self.config):
             self.config = msg.config
             self.mode = mode_of(msg.config)
             self.trial = msg.trial
