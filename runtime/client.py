@@ -91,9 +91,9 @@ class Client:
                         raise TimeoutError(f"{name} not {state} within {timeout} s{describe(name)}")
                     self._alive_cond.wait(left)
 
-    def inbox(self, msg_type: type[M], suffix: str | None = None) -> Inbox[M]:
+    def inbox(self, msg_type: type[M], suffix: str | None = None, sources: tuple[str, ...] = ()) -> Inbox[M]:
         box: Inbox[M] = Inbox()
-        self.node.subscribe(msg_type, box.put, suffix=suffix)
+        self.node.subscribe(msg_type, box.put, suffix=suffix, sources=sources)
         return box
 
     def publish(self, msg: Message) -> None:

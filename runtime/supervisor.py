@@ -25,7 +25,7 @@ from typing import IO, Any
 
 import msgpack
 
-from runtime.bus import STATUS_SUFFIX
+from runtime.bus import STATUS_SUFFIX, alive_key
 from runtime.config import ConfigError, Deploy, ProcessConfig, load_deploy
 from runtime.node import Node
 from runtime.process import setup_logging
@@ -246,6 +246,7 @@ def query_status(node: Node, timeout: float = 3.0) -> dict[str, Any] | None:
     if not replies:
         return None
     status: dict[str, Any] = msgpack.unpackb(replies[0][1], raw=False)
+    _wait_for_tokens(node, [n for n, s in status.items() if s.get("state") == "running"], timeout)
     prefix = f"{node.ns}/stats/"
     for key, data in node.query("stats/*", timeout=timeout):
         name = key[len(prefix):]
@@ -253,3 +254,24 @@ def query_status(node: Node, timeout: float = 3.0) -> dict[str, Any] | None:
             with contextlib.suppress(Exception):
                 status[name].update(msgpack.unpackb(data, raw=False))
     return status
+
+
+def _wait_for_tokens(node: Node, names: Sequence[str], timeout: float) -> None:
+    """A new session learns the other processes' queryables as their declarations reach
+    it; their liveliness tokens come with them, so wait for those before asking."""
+    missing = set(names)
+    done = threading.Event()
+
+    def on_change(process: str, alive: bool) -> None:
+        if alive:
+            missing.discard(process)
+        if not missing:
+            done.set()
+
+    if not missing:
+        return
+    prefix = alive_key(node.ns, "")
+    sub = node.session.liveliness().declare_subscriber(
+        prefix + "*", lambda s: on_change(str(s.key_expr)[len(prefix):], True), history=True)
+    done.wait(timeout)
+    sub.undeclare()

@@ -67,8 +67,9 @@ def wait_ready(client: Client, deploy: Deploy, timeout: float = 60.0) -> None:
 def run_trials(client: Client, jobs: Iterable[TrialJob], timeout_s: float = 120.0,
                on_action: Callable[[Action], None] | None = None) -> Iterator[TrialOutcome]:
     """Run trials one after another on the system `client` is connected to."""
-    events: Inbox[TrialEvent] = client.inbox(TrialEvent)
-    actions: Inbox[Action] = client.inbox(Action)
+    # only the planner runs trials: anyone else's events and actions are rejected
+    events: Inbox[TrialEvent] = client.inbox(TrialEvent, sources=("planner",))
+    actions: Inbox[Action] = client.inbox(Action, sources=("planner",))
     for job in jobs:
         started_at = time.monotonic()
         first_action = len(actions)

@@ -4,6 +4,7 @@ arm (it answers every arm command with an idle arm state at the commanded point)
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any
 
 import pytest
@@ -72,10 +73,15 @@ def play_arm(system: System) -> None:
     node.subscribe(ArmCommand, on_command)
 
 
+TEST_SOURCES = {"pointing_sources": ["tracking", "test"], "speech_sources": ["speech", "test"],
+                "arm_sources": ["arm", "test"]}
+
+
 def start_planner(system: System, **options: Any) -> None:
     # The test's arm reaches every cell, so the planner need not ask the clearance map.
+    # The test plays the tracker, the speech process and the arm, publishing as "test".
     system.deploy["processes"]["planner"] = {"step_period": 0.4, "horizon": 2, "width": 8,
-                                             "reachable_only": False, **options}
+                                             "reachable_only": False, **TEST_SOURCES, **options}
     system.start("planner")
     system.open()
     system.wait_alive("planner")
@@ -169,3 +175,34 @@ def test_scene_queryable_and_ignored_messages_are_counted(system: System) -> Non
     assert sent[-1].kind == "stop"
     assert all((c.kind, c.id) == ("home", home.id) for c in sent[:-1])
     assert len(scenes) >= 1
+
+
+def test_inputs_from_other_publishers_and_off_table_pointing_change_nothing(system: System) -> None:
+    """Only the tracker may point, only the speech process may speak, only the arm may
+    report the arm: anyone else's messages are rejected and counted. A pointing off the
+    table is ignored and counted too. The belief stays uniform through all of it."""
+    system.deploy["processes"]["planner"] = {"step_period": 0.4, "reachable_only": False,
+                                             "pointing_sources": ["tracking", "test"],
+                                             "arm_sources": ["arm", "test"]}
+    system.start("planner")
+    system.open()
+    system.wait_alive("planner")
+    play_arm(system)
+    beliefs = system.inbox(Belief)
+    system.publish(TrialControl(cmd="start", trial=1, config="GY", task="simple"))
+    beliefs.get(lambda b: b.trial == 1)
+    for _ in range(5):
+        system.publish(Pointing(arm="right", origin=(1.5, 0.9, 0.5), target=(5.0, -3.0), confidence=1.0))
+        system.publish(Expression(text="yes", affirm=True, refs=()))  # "test" is no speech process
+    marker = Pointing(arm="right", origin=(1.5, 0.9, 0.5), target=(-0.5, 0.5), confidence=1.0)
+    system.publish(marker)
+    deadline = time.monotonic() + 10
+    while True:
+        stats = system.stats("planner")
+        if stats["ignored"].get("pointing off the table", 0) >= 6:
+            break
+        assert time.monotonic() < deadline, stats
+        time.sleep(0.05)  # polling the planner's counters
+    assert stats["rejected"].get("language/expression from test", 0) == 5
+    committed = beliefs.get(lambda b: b.trial == 1 and b.committed, timeout=10)
+    assert committed.p_max == pytest.approx(1 / 135, rel=1e-3)

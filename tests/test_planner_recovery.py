@@ -32,7 +32,9 @@ def bring_up(system: System, step_period: float, time_scale: float) -> tuple[int
     valid = clearance_map(TableConfig(), SceneConfig(), cache)
     reachable = [(int(ix), int(iy)) for ix, iy in np.argwhere(valid)]
     goal = min(reachable, key=lambda c: math.dist(GRID.center(c), GRID.center((4, 7))))
-    system.deploy["processes"]["planner"] = {"step_period": step_period}
+    system.deploy["processes"]["planner"] = {"step_period": step_period,
+                                             "pointing_sources": ["tracking", "test"],
+                                             "speech_sources": ["speech", "test"]}
     system.deploy["processes"]["arm"] = {"driver": "file", "time_scale": time_scale,
                                          "cache_dir": str(cache), "path": str(system.tmp / "arm.jsonl")}
     system.start("arm")

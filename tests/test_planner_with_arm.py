@@ -27,7 +27,9 @@ def test_planner_hovers_and_places_with_the_arm_process(system: System) -> None:
     reachable = [(int(ix), int(iy)) for ix, iy in np.argwhere(valid)]
     middle = GRID.center((4, 7))
     goal = min(reachable, key=lambda c: math.dist(GRID.center(c), middle))
-    system.deploy["processes"]["planner"] = {"step_period": 0.3}
+    # the test plays the person's tracker and speech, publishing as "test"
+    system.deploy["processes"]["planner"] = {"step_period": 0.3, "pointing_sources": ["tracking", "test"],
+                                             "speech_sources": ["speech", "test"]}
     system.deploy["processes"]["arm"] = {"driver": "file", "time_scale": 20.0,
                                          "cache_dir": str(cache),
                                          "path": str(system.tmp / "arm.jsonl")}

@@ -86,6 +86,10 @@ class PlannerOptions:
     sigma: float = 0.12  # pointing spread, m
     reachable_only: bool = True  # HOVER/PLACE only where the arm's clearance map allows
     resume_within: float = 120.0  # s: a trial checkpoint older than this is not resumed
+    # who may feed the belief and report the arm (empty: anyone); others are rejected, counted
+    pointing_sources: tuple[str, ...] = ("tracking",)
+    speech_sources: tuple[str, ...] = ("speech",)
+    arm_sources: tuple[str, ...] = ("arm",)
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -202,9 +206,10 @@ class Planner:
 
     def wire(self) -> None:
         n = self.node
-        n.subscribe(Pointing, self.on_pointing)
-        n.subscribe(Expression, self.on_expression)
-        n.subscribe(ArmState, self.on_arm_state)
+        o = self.options
+        n.subscribe(Pointing, self.on_pointing, sources=o.pointing_sources)
+        n.subscribe(Expression, self.on_expression, sources=o.speech_sources)
+        n.subscribe(ArmState, self.on_arm_state, sources=o.arm_sources)
         n.subscribe(TrialControl, self.on_control)
         n.watch_alive(self.on_alive)
         scene_bytes = encode(self.scene, Header(stamp=time.time(), src=self.ctx.name, seq=0))
@@ -233,6 +238,10 @@ class Planner:
         t = self.active
         if t is None:
             self.ignore("pointing outside a trial")
+            return
+        x, y = msg.target
+        if not (0.0 <= x <= self.grid.size[0] and 0.0 <= y <= self.grid.size[1]):
+            self.ignore("pointing off the table")
             return
         t.window.add_pointing(msg.target)
         t.dirty = True
