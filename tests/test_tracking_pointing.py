@@ -241,10 +241,44 @@ def test_a_new_gesture_starts_where_it_points() -> None:
     assert math.dist(p.target, b) < 0.01  # no smoothing across gestures
 
 
+def test_a_turning_ray_gives_no_target_until_it_is_steady() -> None:
+    """The arm sweeps from one cell to another at about 150 deg/s, then holds: while it
+    turns it is raised and straight, but gives no target (past the sweep's first 3 frames,
+    0.1 s, in which the window's slope catches up); once held it does. With a steady_speed
+    above the sweep's speed every frame gives a target."""
+    a, b = centre(1, 3), centre(7, 11)
+    frames = [body(toward("right", a))] * 15
+    sweep = 12  # frames: 0.4 s
+    for i in range(1, sweep + 1):
+        w = i / sweep
+        frames.append(body(toward("right", (a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1])))))
+    frames += [body(toward("right", b))] * 15
+
+    def feed(tr: PointingTracker) -> list:
+        ext = tr.extrinsic
+        out = []
+        for i, pose in enumerate(frames):
+            k = {n: ext.to_kinect(p) for n, p in pose.items()}
+            out.append(tr.update(i / FPS, k, {n: 1.0 for n in k}))
+        return out
+
+    results = feed(tracker())
+    turning = results[15 + 3: 15 + sweep]
+    assert all(r.arms[1].state == "raised" and r.arms[1].pose == "enter" for r in results[15:])
+    assert all(r.pointing is None for r in turning)
+    assert all(r.arms[1].speed is not None and r.arms[1].speed > 50.0 for r in turning)
+    held = [r for r in results[15 + sweep:] if r.pointing is not None]
+    assert len(held) >= 8 and all(math.dist(r.pointing.target, b) < 0.01 for r in held)
+    assert math.dist(held[0].pointing.target, b) < 0.01  # a steady spell starts at its raw hit
+    lax = feed(tracker(steady_speed=1000.0))
+    assert all(r.pointing is not None for r in lax[15: 15 + sweep])
+
+
 @pytest.mark.parametrize(
     ("field", "value"),
     [("ray", "head"), ("min_confidence", 1.5), ("raise_exit", 0.0), ("bend_exit", 1.0),
-     ("min_duration", -1.0), ("filter_min_cutoff", 0.0)],
+     ("min_duration", -1.0), ("filter_min_cutoff", 0.0), ("steady_speed", 0.0), ("steady_window", 0.0),
+     ("steady_window", 5.0)],
 )
 def test_bad_options_name_the_field(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=field):

@@ -44,7 +44,7 @@ def test_sim_driver_points_at_the_goal_and_rests_after_the_place(system: System)
     """With the person aiming exactly at the goal (point_sigma 0), the driver's default
     frame noise (1.5 deg of aim jitter, 5 mm per joint) and the tracker's filter, the
     published targets over 100 frames average within 5 cm of the goal cell's centre."""
-    system.deploy["processes"]["tracking"] = {"driver": "sim"}
+    system.deploy["processes"]["tracking"] = {"driver": "sim", "action_sources": ["planner", "test"]}
     system.start("tracking")
     system.open()
     skeletons = system.inbox(Skeleton)

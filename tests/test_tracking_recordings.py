@@ -102,6 +102,27 @@ def test_ges04_comehere_is_a_held_arm_whose_ray_lands_behind_the_person() -> Non
     assert plane_x > origin[0] > TABLE[0] + 1.0
 
 
+def test_real_held_arms_are_steady_and_real_raises_are_not() -> None:
+    """Measured on the recordings (the ray's angular speed over steady_window): held arms
+    turn their ray at <= 11 deg/s (Ges04, 1.5-4.4 s) and <= 38 deg/s (Ges05 while raised);
+    raising and lowering arms at 60-280 deg/s (past their first frames), above the default
+    steady_speed of 40."""
+    o = TrackingOptions()
+
+    def speeds(path: Path, lo: float, hi: float) -> list[float]:
+        results = track(load(path))
+        return [s for r in results if lo <= r.t < hi and (s := r.arms[1].speed) is not None]
+
+    held04 = speeds(GES04, 1.5, 4.4)
+    assert len(held04) > 80 and max(held04) < 12.0
+    raised05 = [a.speed for r in track(load(GES05)) if (a := r.arms[1]).state == "raised" and a.pose != "out"]
+    assert raised05 and all(s is not None and s < o.steady_speed for s in raised05)
+    rise04, lower04 = speeds(GES04, 1.0, 1.2), speeds(GES04, 4.6, 4.95)
+    rise05, lower05 = speeds(GES05, 3.1, 3.45), speeds(GES05, 4.6, 4.9)
+    for moving in (rise04, lower04, rise05, lower05):
+        assert moving and min(moving) > 1.5 * o.steady_speed, moving
+
+
 def test_corrupt_csv_rows_are_skipped_with_the_line_named(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     rows = GES05.read_text().splitlines()
     bad = tmp_path / "bad.csv"
@@ -202,7 +223,8 @@ def test_track_cli_prints_the_span_and_json(capsys: pytest.CaptureFixture[str]) 
     out = json.loads(capsys.readouterr().out)
     assert out["frames"] == 190 and out["format"] == "csv" and out["sensor_frame"] == "kinect_v2_camera"
     assert out["pointing"] == [] and [g["arm"] for g in out["gestures"]] == ["right"]
-    assert set(out["gestures"][0]) == {"arm", "start", "end", "frames", "elevation", "targets", "mean_target"}
+    assert set(out["gestures"][0]) == {"arm", "start", "end", "frames", "elevation", "steady", "targets",
+                                       "target_elevation", "mean_target"}
     assert cli(["/no/such/file.csv"]) == 2
     assert "no such recording" in capsys.readouterr().err
 

@@ -8,6 +8,7 @@ source's own convention; `frame` declares that source convention. Drivers call
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
@@ -103,10 +104,15 @@ class SimKinectConfig:
     table_height: float = 0.75  # metres, floor to table top
     arm: str = "right"  # the pointing arm: "right", "left", or "nearest" (to the target)
     seed: int = 0
+    # Simulated seconds per wall second: the person moves this much faster, and `rate`
+    # frames go out per simulated second (for trials sped up with the arm's time_scale).
+    time_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.rate > 0:
             raise ValueError(f"rate: must be > 0 frames per second, got {self.rate}")
+        if not (math.isfinite(self.time_scale) and 0 < self.time_scale <= 100):
+            raise ValueError(f"time_scale: must be within (0, 100] simulated seconds per second, got {self.time_scale}")
         if self.angular_noise < 0 or self.joint_noise < 0:
             raise ValueError("angular_noise and joint_noise: must be >= 0")
         if self.arm not in ("right", "left", "nearest"):

@@ -5,13 +5,18 @@ so the person's right is +y). At rest both arms hang with the forearms a little 
 In each step of a trial the person may point (`SimulatedPerson.pointing(step)`): the arm
 on the chosen side rises, straight, with its shoulder->hand ray through the target plus a
 frame-to-frame angular jitter, and the upper body leans toward targets close to the
-person (nobody points at their own feet with a hanging arm). Between targets the arm
-returns to rest. Joints get sensor noise and are delivered in the Kinect frame through
-the inverse of the configured extrinsic.
+person (nobody points at their own feet with a hanging arm). When the aim changes while
+the arm is up, the hand swings from the old aim to the new one (the ray sweeps across the
+table, as a person re-aims without dropping the arm); the arm returns to rest only when
+the person stops pointing (or must switch arms). Joints get sensor noise and are
+delivered in the Kinect frame through the inverse of the configured extrinsic.
 
 The step in force follows the planner: step 0 from the trial's start, step k + 1 after the
 action of step k (the person answers the robot's last action); a place or a stop ends
 the trial and the person rests.
+
+`time_scale` runs the person faster than real time: `rate` frames per simulated second,
+frames stamped in simulated seconds, so the tracker's timing rules see a normal person.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from runtime.config import TableConfig
 from runtime.messages import Action, TrialControl
 
 RAISE_TIME = 0.4  # seconds from rest to a full point, and back
+REAIM_TIME = 0.3  # seconds to swing a raised arm from one aim to the next
 MIN_LIFT = -45.0  # degrees: the person leans until the pointing arm is at least this far up
 MAX_LEAN = 35.0  # degrees
 REST_FOREARM = 15.0  # degrees forward of hanging
@@ -137,6 +143,11 @@ def pointing_pose(
     return joints
 
 
+def smooth(w: float) -> float:
+    """0..1 -> 0..1 with zero speed at both ends: an arm speeds up and slows down."""
+    return w * w * (3.0 - 2.0 * w)
+
+
 def blend(a: Mapping[str, Vec3], b: Mapping[str, Vec3], w: float) -> dict[str, Vec3]:
     return {k: _add(a[k], sub(b[k], a[k]), w) for k in a}
 
@@ -164,7 +175,9 @@ class SimKinect:
         self._person: SimulatedPerson | None = None
         self._trial: int | None = None
         self._wanted: tuple[float, float] | None = None  # what the person points at now
-        self._aim: tuple[float, float] | None = None  # what the arm is raised toward
+        self._aim: tuple[float, float] | None = None  # what the arm is raised (or swinging) toward
+        self._swing_from: tuple[float, float] | None = None  # a re-aim's start (None: not re-aiming)
+        self._swing = 0.0  # a re-aim's progress, 0 .. 1
         self._raised = 0.0  # 0 = rest .. 1 = pointing
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -172,7 +185,13 @@ class SimKinect:
     # --- what the process adapter feeds in (on the node's loop thread) ---
 
     def on_trial(self, control: TrialControl) -> None:
+        """Like the planner: a stop ends only the trial it names, and a repeated start of
+        the running trial changes nothing (neither may redirect the person mid-trial)."""
         with self._lock:
+            if control.cmd == "stop" and control.trial != self._trial:
+                return
+            if control.cmd == "start" and control.trial == self._trial:
+                return
             if control.cmd == "stop" or control.scenario is None:
                 if control.cmd == "start":
                     self.log.warning("trial %d has no scenario: the sim person rests", control.trial)
@@ -213,24 +232,44 @@ class SimKinect:
             return self.config.arm
         return "right" if target[1] >= self.at[1] else "left"
 
+    def aimed_point(self) -> tuple[float, float] | None:
+        """Where the arm's ray points now without the jitter (None: no aim)."""
+        if self._aim is None or self._swing_from is None:
+            return self._aim
+        w = smooth(self._swing)
+        (x0, y0), (x1, y1) = self._swing_from, self._aim
+        return (x0 + w * (x1 - x0), y0 + w * (y1 - y0))
+
+    def _advance(self, wanted: tuple[float, float] | None, dt: float) -> None:
+        if wanted != self._aim:
+            if self._aim is None or self._raised == 0.0:
+                self._aim, self._swing_from = wanted, None
+            elif wanted is not None and self.arm_for(wanted) == self.arm_for(self._aim):
+                self._swing_from, self._swing, self._aim = self.aimed_point(), 0.0, wanted
+        if self._swing_from is not None:
+            self._swing = min(1.0, self._swing + dt / REAIM_TIME)
+            if self._swing == 1.0:
+                self._swing_from = None
+        if wanted is not None and wanted == self._aim:
+            self._raised = min(1.0, self._raised + dt / RAISE_TIME)
+        else:  # resting, or switching arms: down first
+            self._raised = max(0.0, self._raised - dt / RAISE_TIME)
+            if self._raised == 0.0:
+                self._aim, self._swing_from = wanted, None
+
     def pose(self, dt: float) -> dict[str, Vec3]:
-        """Advance the arm by `dt` seconds and return the body in the table frame."""
+        """Advance the arm by `dt` simulated seconds and return the body in the table frame."""
         with self._lock:
             wanted = self._wanted
-        step = dt / RAISE_TIME
-        if wanted is None or wanted != self._aim:
-            self._raised = max(0.0, self._raised - step)
-            if self._raised == 0.0:
-                self._aim = wanted
-        else:
-            self._raised = min(1.0, self._raised + step)
+        self._advance(wanted, dt)
         rest = rest_pose(self.body, self.at)
-        if self._aim is None or self._raised == 0.0:
+        point = self.aimed_point()
+        if self._aim is None or point is None or self._raised == 0.0:
             return rest
         sigma = math.radians(self.config.angular_noise)
         jitter = (float(self._rng.normal(0.0, sigma)), float(self._rng.normal(0.0, sigma)))
-        aim = pointing_pose(self.body, self.at, self.arm_for(self._aim), self._aim, jitter)
-        return aim if self._raised == 1.0 else blend(rest, aim, self._raised)
+        aim = pointing_pose(self.body, self.at, self.arm_for(self._aim), point, jitter)
+        return aim if self._raised == 1.0 else blend(rest, aim, smooth(self._raised))
 
     def frame_at(self, t: float, dt: float) -> KinectFrame:
         joints = {}
@@ -247,15 +286,17 @@ class SimKinect:
         self._thread.start()
 
     def _run(self, on_frame: Callable[[KinectFrame], None]) -> None:
-        period = 1.0 / self.config.rate
+        scale = self.config.time_scale
+        period = 1.0 / (self.config.rate * scale)  # wall seconds between frames
         due = time.monotonic()
-        last = due
+        start = last = due
         while not self._stop.is_set():
             now = time.monotonic()
             if now < due:
                 self._stop.wait(due - now)
                 continue
-            on_frame(self.frame_at(now, now - last))
+            # Stamped and advanced in simulated seconds.
+            on_frame(self.frame_at(start + (now - start) * scale, (now - last) * scale))
             last = now
             due = max(due + period, now - period)  # catch up at most one frame after a stall
 

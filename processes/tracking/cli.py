@@ -20,7 +20,9 @@ class Gesture:
     end: float
     frames: int = 0
     elevation: list[float] = field(default_factory=list)  # [min, max] of the ray, degrees
+    steady: int = 0  # frames with a steady ray
     targets: list[tuple[float, float]] = field(default_factory=list)
+    target_elevation: list[float] = field(default_factory=list)  # [min, max] over the target frames
 
     def to_json(self) -> dict[str, Any]:
         mean = None
@@ -33,7 +35,9 @@ class Gesture:
             "end": round(self.end, 3),
             "frames": self.frames,
             "elevation": [round(e, 1) for e in self.elevation],
+            "steady": self.steady,
             "targets": len(self.targets),
+            "target_elevation": [round(e, 1) for e in self.target_elevation] or None,
             "mean_target": mean,
         }
 
@@ -49,10 +53,12 @@ class Gesture:
         if g["mean_target"] is None:
             return text + ": no table target"
         x, y = g["mean_target"]
-        return text + f": table target in {g['targets']} frames, mean ({x:.3f}, {y:.3f}) m"
+        near, far = sorted(abs(e) for e in self.target_elevation)
+        return (text + f": table target in {g['targets']} steady frames "
+                f"(ray {near:.0f}..{far:.0f} deg below), mean ({x:.3f}, {y:.3f}) m")
 
 
-def gestures(results: list[FrameResult]) -> list[Gesture]:
+def gestures(results: list[FrameResult], steady_speed: float = TrackingOptions.steady_speed) -> list[Gesture]:
     """The raised-arm spans of a sequence of frame results, in order of their start."""
     done: list[Gesture] = []
     open_: dict[str, Gesture | None] = {a: None for a in ARMS}
@@ -71,8 +77,12 @@ def gestures(results: list[FrameResult]) -> list[Gesture]:
                 g.frames += 1
                 e = a.elevation
                 g.elevation = [min(g.elevation[0], e), max(g.elevation[1], e)] if g.elevation else [e, e]
+                if a.speed is not None and a.speed <= steady_speed:
+                    g.steady += 1
                 if a.target is not None:
                     g.targets.append(a.target)
+                    te = g.target_elevation
+                    g.target_elevation = [min(te[0], e), max(te[1], e)] if te else [e, e]
     done.extend(g for g in open_.values() if g is not None)
     return sorted(done, key=lambda g: g.start)
 
@@ -100,7 +110,7 @@ def track_file(
         "sensor_frame": sensor_frame(kind).name,
         "frames": len(frames),
         "duration": round(frames[-1].t, 3),
-        "gestures": gestures(results),
+        "gestures": gestures(results, options.steady_speed),
         "pointing": pointing,
     }
 

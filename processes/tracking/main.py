@@ -1,5 +1,8 @@
 """The tracking process: skeleton frames from a Kinect driver in; `kinect/skeleton` for every
-frame and `gesture/pointing` while an arm points at the table out (DESIGN §1, §4)."""
+frame and `gesture/pointing` while an arm points at the table out (DESIGN §1, §4).
+
+`stats/tracking` adds `frames` and `pointings` published, and `backlog` / `max_backlog`:
+frames the driver has handed over that the loop has not yet handled (now / at most)."""
 
 from __future__ import annotations
 
@@ -65,10 +68,24 @@ def start(ctx: Context) -> Stop | None:
     )
     if isinstance(driver, PersonDriven):
         ctx.node.subscribe(TrialControl, lambda msg, _h: driver.on_trial(msg))
-        ctx.node.subscribe(Action, lambda msg, _h: driver.on_action(msg))
+        ctx.node.subscribe(Action, lambda msg, _h: driver.on_action(msg),
+                           sources=ctx.options.action_sources)
+
+    handed = 0  # frames the driver handed over; minus those handled: how far the loop is behind
+    max_backlog = 0
+
+    def handle(f: KinectFrame) -> None:
+        nonlocal max_backlog
+        loop.handle(f.t, f.user, f.joints, f.confidence)
+        max_backlog = max(max_backlog, handed - loop.frames)
 
     def on_frame(f: KinectFrame) -> None:  # on the driver's thread
-        ctx.node.post(lambda: loop.handle(f.t, f.user, f.joints, f.confidence))
+        nonlocal handed
+        handed += 1
+        ctx.node.post(lambda: handle(f))
+
+    ctx.node.serve_stats(lambda: {"frames": loop.frames, "pointings": loop.pointings,
+                                  "backlog": handed - loop.frames, "max_backlog": max_backlog})
 
     ctx.log.info("source frame: %s; ray from the %s", driver.frame.description, tracker.options.ray)
     driver.start(on_frame)

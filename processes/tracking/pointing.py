@@ -8,6 +8,11 @@ at least the looser `*_exit` ones for `min_duration` seconds (so an arm swinging
 not a gesture); a gesture ends once the pose has failed the exit thresholds for longer
 than `release` seconds.
 
+A raised arm gives a target only while its ray is *steady*: the ray direction's angular
+speed, the least-squares slope of its unit vector over the last `steady_window` seconds,
+must stay below `steady_speed`. An arm still rising, lowering or swinging to a new aim
+therefore gives no target, however straight and raised it is.
+
 While an arm points, its ray (shoulder->hand, or elbow->hand) is cast onto the table top
 through the extrinsic; a ray that rises, runs level or lands off the table gives no
 target. A frame with a missing, non-finite or low-confidence joint of the arm (or of the
@@ -18,6 +23,7 @@ restarts with every gesture.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -59,8 +65,16 @@ class TrackingOptions:
     filter_min_cutoff: float = 4.8  # Hz
     filter_beta: float = 1.0  # Hz per m/s of target speed
     filter_d_cutoff: float = 1.0  # Hz
+    # A steady ray: a held point turns its ray at <= 33 deg/s in the sim (white 1.5 deg
+    # jitter) and <= 11 deg/s in the real recordings; rising, lowering and re-aiming arms
+    # turn it at 60-280 deg/s. The window's slope needs >= 3 frames.
+    steady_speed: float = 40.0  # deg/s: the fastest a ray may turn and still give targets
+    steady_window: float = 0.2  # s over which the ray's angular speed is measured
     sensor_xyz: tuple[float, float, float] = DEFAULT_SENSOR_XYZ  # Kinect origin, table frame
     sensor_rpy: tuple[float, float, float] = DEFAULT_SENSOR_RPY  # Kinect roll, pitch, yaw
+    # Whose `planner/action` the sim person answers (others are rejected and counted);
+    # empty: anyone's. Tests that play the planner add their own name.
+    action_sources: tuple[str, ...] = ("planner",)
 
     def __post_init__(self) -> None:
         if self.ray not in RAYS:
@@ -75,6 +89,12 @@ class TrackingOptions:
             raise ValueError("min_duration and release: must be >= 0 seconds")
         if self.filter_min_cutoff <= 0 or self.filter_d_cutoff <= 0 or self.filter_beta < 0:
             raise ValueError("filter_min_cutoff, filter_d_cutoff must be > 0; filter_beta >= 0")
+        if not (math.isfinite(self.steady_speed) and self.steady_speed > 0):
+            raise ValueError(f"steady_speed: must be > 0 degrees per second, got {self.steady_speed}")
+        if not (math.isfinite(self.steady_window) and 0 < self.steady_window <= 2.0):
+            raise ValueError(f"steady_window: must be within (0, 2] seconds, got {self.steady_window}")
+        if not all(isinstance(s, str) and 0 < len(s) <= 64 for s in self.action_sources):
+            raise ValueError("action_sources: process names (1..64 characters), e.g. [\"planner\"]")
 
 
 @dataclass(frozen=True)
@@ -90,6 +110,7 @@ class ArmReading:
     target: tuple[float, float] | None  # smoothed table point, while raised and on the table
     confidence: float
     since: float | None  # while raised: when the gesture started (its first "enter" frame)
+    speed: float | None  # the ray's angular speed over steady_window, deg/s (None: too few frames)
 
 
 @dataclass(frozen=True)
@@ -112,6 +133,29 @@ class _Arm:
         self.since = 0.0  # candidate start
         self.last_kept = 0.0  # last frame that kept the gesture
         self.filter = OneEuro2D(o.filter_min_cutoff, o.filter_beta, o.filter_d_cutoff)
+        self.rays: deque[tuple[float, Vec3]] = deque()  # (t, unit ray) within steady_window
+
+    def _ray_speed(self, t: float, ray: Vec3 | None) -> float | None:
+        """The ray's angular speed in deg/s: the norm of the least-squares slope of its unit
+        vector over the last steady_window seconds (for small turns, |d'| = the turn rate)."""
+        rays = self.rays
+        n = norm(ray) if ray is not None else 0.0
+        if ray is not None and n > 1e-9:
+            rays.append((t, (ray[0] / n, ray[1] / n, ray[2] / n)))
+        while rays and rays[0][0] < t - self.o.steady_window - 1e-9:
+            rays.popleft()
+        if len(rays) < 3:
+            return None
+        k = len(rays)
+        mt = sum(r[0] for r in rays) / k
+        var = sum((r[0] - mt) ** 2 for r in rays)
+        if var <= 0.0:
+            return None
+        slope = [0.0, 0.0, 0.0]
+        for i in range(3):
+            m = sum(r[1][i] for r in rays) / k
+            slope[i] = sum((r[0] - mt) * (r[1][i] - m) for r in rays) / var
+        return math.degrees(norm(slope))
 
     def _joint(
         self, name: str, joints: Mapping[str, Sequence[float]], conf: Mapping[str, float]
@@ -141,6 +185,7 @@ class _Arm:
         elevation: float | None = None
         origin: Vec3 | None = None
         hit: tuple[float, float] | None = None
+        ray: Vec3 | None = None
         confidence = 0.0
         if s_k is not None and e_k is not None and h_k is not None and n_k is not None and t_k is not None:
             # Angles need no frame change: they are measured in the Kinect frame.
@@ -162,13 +207,15 @@ class _Arm:
                 trust = min(conf[self.shoulder], conf[self.elbow], conf[self.hand])
                 confidence = max(0.0, min(1.0, trust * math.cos(math.radians(bend))))
         self._advance(t, pose)
+        speed = self._ray_speed(t, ray)
+        steady = speed is not None and speed <= o.steady_speed
         target = None
-        if self.state != "raised":
-            self.filter.reset()
+        if self.state != "raised" or not steady:
+            self.filter.reset()  # a steady spell starts at its own raw hit
         elif pose in ("enter", "hold") and hit is not None:
             target = self.filter(t, hit)
         since = self.since if self.state == "raised" else None
-        return ArmReading(self.name, self.state, pose, elevation, origin, target, confidence, since)
+        return ArmReading(self.name, self.state, pose, elevation, origin, target, confidence, since, speed)
 
     def _advance(self, t: float, pose: str) -> None:
         keeps = pose in ("enter", "hold")
