@@ -83,8 +83,10 @@ def test_tracking_and_speech_replay_recordings(system: System, tmp_path: Path) -
     tracking `file` and speech `text` drivers replaying it (both chosen by --set)."""
     system.deploy.update(robot_deploy(**FAST))
     deploy = bring_up(system)
-    # a person who talks about the scene's objects each step, so there is something to replay
-    job = make_jobs(deploy, ["GYR-HF"], [("simple", 1)], 5, person="p_refer=1.0,p_attentive=0.0")[0]
+    # A person who points steadily and talks about the scene's objects each step: replayed,
+    # they cannot answer the new run's questions, so what they show must carry the trial.
+    person = "p_refer=1.0,p_attentive=0.0,p_point=1.0,point_sigma=0.04"
+    job = make_jobs(deploy, ["GYR-HF"], [("simple", 1)], 5, person=person)[0]
     assert system.client is not None
     out = io.BytesIO()
     recorder = Recorder(out, system.ns)
