@@ -61,12 +61,12 @@ def to_toml(d: dict[str, Any], prefix: str = "") -> str:
     return out
 
 
-def robot_deploy(**process_overrides: dict[str, Any]) -> dict[str, Any]:
-    """deploy/sim.toml for a test (the System adds its own bus and namespace): the face on a
-    free port, and `process_overrides` merged into the processes' tables."""
+def robot_deploy(file: str = "sim.toml", **process_overrides: dict[str, Any]) -> dict[str, Any]:
+    """A shipped deploy file for a test (the System adds its own bus and namespace): the face
+    on a free port, and `process_overrides` merged into the processes' tables."""
     import tomllib
 
-    d = tomllib.loads((REPO / "deploy" / "sim.toml").read_text())
+    d = tomllib.loads((REPO / "deploy" / file).read_text())
     d.pop("bus", None)
     d.pop("robot", None)
     d["processes"]["face"]["port"] = 0

@@ -14,7 +14,7 @@ import pytest
 
 from processes.speech.parser import parse
 from runtime.config import load_deploy
-from runtime.messages import Action, Belief, TrialEvent, Utterance, decode
+from runtime.messages import Action, Belief, Goal, Scenario, TrialEvent, Utterance, decode
 from runtime.recording import Recorder, read, replay_messages
 from runtime.supervisor import query_status
 from runtime.trials import TrialJob, TrialOutcome, ade_of, make_jobs, run_trials
@@ -181,6 +181,20 @@ def test_a_recorded_trial_replays_to_the_same_actions(system: System, tmp_path: 
         assert replayed == recorded
     finally:
         fresh.close()
+
+
+def test_the_replay_deploy_file_finds_the_recorded_goal(system: System) -> None:
+    """deploy/replay.toml as shipped: the bundled recording of a person aiming at cell
+    [2, 9] replayed through the tracker and the speech process, the arm's file driver."""
+    system.deploy.update(robot_deploy("replay.toml"))
+    deploy = bring_up(system)
+    assert {p.driver for p in deploy.processes.values()} == {None, "file", "text", "web"}
+    goal = (0.315, 1.191)
+    job = TrialJob(1, "GYR-HF", "simple", Scenario(goals=(Goal(goal, 0),), seed=0))
+    (o,) = run(system, [job])
+    assert o.placed and o.event is not None and o.event.xy is not None, o
+    print(f"replayed person: placed after {o.event.step} steps, {100 * o.error_m:.1f} cm from the aim")
+    assert o.error_m <= ade_of(deploy) + 1e-9
 
 
 @pytest.mark.slow
