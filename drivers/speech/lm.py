@@ -1,0 +1,162 @@
+"""The recogniser's language model: a small n-gram model over the parser's words and the
+scene's object names, trained on sentences from `processes.speech.phrases`, plus a garbage
+class of common English words that absorbs speech outside the vocabulary.
+
+Pure (no pocketsphinx): writes ARPA text that pocketsphinx loads. Absolute discounting
+with back-off (Ney et al.), which a few thousand generated sentences are plenty for.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import re
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Mapping, Sequence
+
+from processes.speech.phrases import JOINERS, NO, OBJECT_TEMPLATES, ROBOT_TEMPLATES, YES, sentence
+from runtime.messages import ROBOT_REF, Ref
+
+BOS, EOS = "<s>", "</s>"
+
+# Common English words outside the parser's vocabulary: out-of-vocabulary speech is
+# recognised as these and then ignored by the parser, instead of being forced into
+# the nearest command ("feels like these days go on forever" must not become "yes").
+GARBAGE_WORDS = tuple(
+    str.split(
+    """
+    about after again air all also always am another any anything are ask away baby bad
+    be because been before being best better big black blue book both boy bring brother
+    but buy call came can car care change child children city come could country cut day
+    days did different do does dog done door down dream each early earth eat end enough
+    even ever every eye face fact family far father feel feels few find fine fire first
+    food for forever found four friend fun game gave get girl give glass going gone got
+    green had hand happy hard has have he head hear heart hello help her high him his
+    hold home hope hot house how idea if important keep kind knew know land last late
+    later life light like line live long look lost lot love made make man many may me
+    mean men might mind money morning mother much music must name need never new news
+    next night nothing number off old once one only open or other our out own paper
+    party people picture play point power problem question read real red room run said
+    same saw say school see seem seen she should show small sound start still stop story
+    street sun sure table take talk tell than thank thanks them these they thing things
+    think those thought three through time today together told tomorrow too took tree
+    true turn two under until up us use want was watch water way we week well went were
+    what when where which while white who why will with woman word words work world
+    would write year years yesterday you young
+    """
+    )
+)
+
+
+def spoken_words(text: str) -> list[str]:
+    """Words as a recogniser says them: lower case, contractions kept ("that's" is one word
+    with its own pronunciation; the parser expands it)."""
+    return re.findall(r"[a-z]+(?:'[a-z]+)?", text.lower().replace("_", " ").replace("-", " "))
+
+
+def template_words() -> set[str]:
+    """Every word the sentence templates say, contractions as spoken."""
+    texts = [*YES, *NO, *JOINERS, *(t for ts in ROBOT_TEMPLATES.values() for t in ts),
+             *(t.format("") for ts in OBJECT_TEMPLATES.values() for t in ts)]
+    return {w for t in texts for w in spoken_words(t)}
+
+
+def _ngrams(words: Sequence[str], n: int) -> Iterable[tuple[str, ...]]:
+    return (tuple(words[i : i + n]) for i in range(len(words) - n + 1))
+
+
+def training_sentences(
+    objects: Sequence[str],
+    synonyms: Mapping[str, str] | None,
+    garbage: Sequence[str],
+    n: int = 4000,
+    garbage_share: float = 0.1,
+    seed: int = 0,
+) -> list[list[str]]:
+    """Tokenised training sentences: generated commands (some with a stray garbage word, as
+    people pad their speech) and, for `garbage_share` of them, runs of garbage words."""
+    rng = random.Random(seed)
+    names = list(objects) + [s for s, target in (synonyms or {}).items() if target != ROBOT_REF]
+    canonical = {s: t for s, t in (synonyms or {}).items()}
+    pool = [Ref(d, ROBOT_REF) for d in ROBOT_TEMPLATES] + [
+        Ref(d, o) for d in OBJECT_TEMPLATES for o in names
+    ]
+    out: list[list[str]] = []
+    while len(out) < n:
+        if garbage and rng.random() < garbage_share:
+            out.append([rng.choice(garbage) for _ in range(rng.randint(1, 8))])
+            continue
+        answer = rng.choice([True, False, None])
+        k = rng.choice([0, 1, 1, 1, 2, 2, 3]) if answer is not None else rng.choice([1, 1, 2, 3])
+        refs = list(dict.fromkeys(rng.sample(pool, k)))
+        text = sentence(answer, [Ref(r.dir, canonical.get(r.ref, r.ref)) for r in refs], rng)
+        if text is None:
+            continue
+        # synonyms are spoken as themselves: put a synonym back in place of its target
+        for spoken, target in canonical.items():
+            if target in text and rng.random() < 0.5:
+                text = text.replace(target, spoken)
+        words = spoken_words(text)
+        if garbage and rng.random() < 0.1:
+            words.insert(rng.randrange(len(words) + 1), rng.choice(garbage))
+        out.append(words)
+    return out
+
+
+def arpa(sentences: Iterable[Sequence[str]], vocabulary: Iterable[str], order: int = 3,
+         discount: float = 0.5) -> str:
+    """An ARPA back-off n-gram model. Every word of `vocabulary` gets at least a smoothed
+    unigram, so the recogniser can say it even if no training sentence does."""
+    counts: list[Counter[tuple[str, ...]]] = [Counter() for _ in range(order + 1)]
+    for s in sentences:
+        padded = [BOS, *s, EOS]
+        for n in range(1, order + 1):
+            counts[n].update(_ngrams(padded, n))
+    vocab = sorted(set(vocabulary) | {w for (w,) in counts[1]} - {BOS})
+    # unigrams: add-one smoothed, <s> never predicted
+    total = sum(c for (w,), c in counts[1].items() if w != BOS) + len(vocab)
+    probs: list[dict[tuple[str, ...], float]] = [{} for _ in range(order + 1)]
+    for w in vocab:
+        probs[1][(w,)] = (counts[1][(w,)] + 1) / total
+    probs[1][(BOS,)] = 0.0
+    backoff: list[dict[tuple[str, ...], float]] = [{} for _ in range(order + 1)]
+    for n in range(2, order + 1):
+        followers: dict[tuple[str, ...], list[tuple[str, int]]] = defaultdict(list)
+        for gram, c in counts[n].items():
+            followers[gram[:-1]].append((gram[-1], c))
+        for ctx, fs in followers.items():
+            ctx_total = sum(c for _, c in fs)
+            lower_ctx = ctx[1:]
+            mass = discount * len(fs) / ctx_total
+            seen_p = 0.0
+            seen_lower = 0.0
+            for w, c in fs:
+                lower = _prob(probs, backoff, (*lower_ctx, w))
+                p = (c - discount) / ctx_total + mass * lower
+                probs[n][(*ctx, w)] = p
+                seen_p += p
+                seen_lower += lower
+            backoff[n - 1][ctx] = max(1e-12, 1.0 - seen_p) / max(1e-12, 1.0 - seen_lower)
+    lines = ["\\data\\"]
+    lines += [f"ngram {n}={len(probs[n])}" for n in range(1, order + 1)]
+    for n in range(1, order + 1):
+        lines += ["", f"\\{n}-grams:"]
+        for gram, p in sorted(probs[n].items()):
+            logp = -99.0 if p <= 0 else math.log10(p)
+            text = f"{logp:.6f} {' '.join(gram)}"
+            if n < order and gram in backoff[n]:
+                text += f" {math.log10(backoff[n][gram]):.6f}"
+            lines.append(text)
+    lines += ["", "\\end\\", ""]
+    return "\n".join(lines)
+
+
+def _prob(probs: list[dict[tuple[str, ...], float]], backoff: list[dict[tuple[str, ...], float]],
+          gram: tuple[str, ...]) -> float:
+    """P(gram[-1] | gram[:-1]) from the orders computed so far, backing off."""
+    n = len(gram)
+    if n == 1:
+        return probs[1].get(gram, 0.0)
+    if gram in probs[n]:
+        return probs[n][gram]
+    return backoff[n - 1].get(gram[:-1], 1.0) * _prob(probs, backoff, gram[1:])

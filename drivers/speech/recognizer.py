@@ -1,0 +1,312 @@
+"""Offline speech recognition with pocketsphinx and its bundled US English model.
+
+The vocabulary is the parser's words plus the scene's object names (and a garbage class,
+see `lm.py`); the language model is built from generated sentences at start-up and cached
+in the run folder. Audio is 16 kHz mono 16-bit; anything else is converted first.
+Long audio is split into utterances with pocketsphinx's voice-activity endpointer.
+
+Utterances are decoded while they are being heard (the decoder is fed frame by frame),
+so at the end of speech only the final search remains: that keeps latency low.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import os
+import wave
+from collections import deque
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pocketsphinx
+
+from drivers.speech.lm import GARBAGE_WORDS, arpa, template_words, training_sentences
+from processes.speech.parser import tokens, words_of
+
+RATE = 16000
+CMN_SHIFT = 4.0  # change of the running cepstral mean's c0 that calls for a second pass
+log = logging.getLogger("placemate.speech.recognizer")
+
+
+@dataclass(frozen=True)
+class RecognizerConfig:
+    """How the recogniser hears. `garbage` adds the garbage class, `garbage_share` of the
+    language model's training sentences; an utterance with more than `max_garbage` of its
+    words from the garbage class is rejected as out of vocabulary, as is one whose
+    posterior is below `min_confidence` (measured: a poor test, so 0 by default)."""
+
+    garbage: bool = True
+    garbage_share: float = 0.1
+    max_garbage: float = 0.1
+    min_confidence: float = 0.0
+    vad_mode: int = 2  # pocketsphinx Vad aggressiveness 0..3
+    vad_window: float = 0.3  # seconds of (non-)speech to switch state
+    vad_ratio: float = 0.9  # share of the window that must agree
+    beam: float = 1e-48
+    lw: float = 6.5
+
+
+@dataclass(frozen=True)
+class Hearing:
+    """One recognised utterance: text (words of the vocabulary and garbage words), its
+    posterior confidence, its span in seconds from the audio's start, and whether it
+    was accepted as speech in the vocabulary (`rejected` says why not)."""
+
+    text: str
+    confidence: float
+    start: float
+    end: float
+    rejected: str = ""
+
+    @property
+    def accepted(self) -> bool:
+        return not self.rejected
+
+
+def read_wav(path: str | Path) -> np.ndarray:
+    """A WAV file as 16 kHz mono int16 samples (other rates and channel counts converted)."""
+    p = Path(path)
+    try:
+        with wave.open(str(p), "rb") as w:
+            rate, channels, width = w.getframerate(), w.getnchannels(), w.getsampwidth()
+            raw = w.readframes(w.getnframes())
+    except (wave.Error, EOFError) as e:
+        raise ValueError(f"{p}: not a PCM WAV file ({e}); convert it, e.g. "
+                         f"`sox IN -r 16000 -c 1 -b 16 {p.stem}.wav`") from None
+    return to_16k_mono(raw, rate, channels, width, str(p))
+
+
+def to_16k_mono(raw: bytes, rate: int, channels: int, width: int, where: str = "audio") -> np.ndarray:
+    if width == 2:
+        x = np.frombuffer(raw, dtype="<i2").astype(np.float32)
+    elif width == 1:
+        x = (np.frombuffer(raw, dtype=np.uint8).astype(np.float32) - 128.0) * 256.0
+    elif width == 4:
+        x = np.frombuffer(raw, dtype="<i4").astype(np.float32) / 65536.0
+    else:
+        raise ValueError(f"{where}: {8 * width}-bit samples are not supported; use 16-bit PCM")
+    if channels > 1:
+        x = x.reshape(-1, channels).mean(axis=1)
+    if rate != RATE:
+        from scipy.signal import resample_poly
+
+        g = math.gcd(rate, RATE)
+        x = resample_poly(x, RATE // g, rate // g).astype(np.float32)
+    return np.clip(x, -32768, 32767).astype(np.int16)
+
+
+def _pronunciations(words: set[str], dict_path: str) -> dict[str, list[str]]:
+    """The lines of the bundled dictionary for `words` (alternates "word(2)" included)."""
+    out: dict[str, list[str]] = {}
+    with open(dict_path, encoding="utf-8") as f:
+        for line in f:
+            head, _, phones = line.partition(" ")
+            base = head.split("(", 1)[0]
+            if base in words:
+                out.setdefault(base, []).append(phones.strip())
+    return out
+
+
+def _edit_distance(a: Sequence[str], b: Sequence[str]) -> int:
+    row = list(range(len(b) + 1))
+    for i, x in enumerate(a, 1):
+        prev, row[0] = row[0], i
+        for j, y in enumerate(b, 1):
+            prev, row[j] = row[j], min(row[j] + 1, row[j - 1] + 1, prev + (x != y))
+    return row[-1]
+
+
+def _distinct_garbage(prons: Mapping[str, list[str]], vocabulary: set[str]) -> list[str]:
+    """Garbage words that do not sound like a vocabulary word: "light" would steal
+    "right", "four" "fork"; a word within one phone of a vocabulary word is left out."""
+    vocab_phones = [p.split() for w in vocabulary if w in prons for p in prons[w]]
+    out = []
+    for w in GARBAGE_WORDS:
+        if w in vocabulary or w not in prons:
+            continue
+        phones = [p.split() for p in prons[w]]
+        if all(_edit_distance(p, v) > 1 for p in phones for v in vocab_phones):
+            out.append(w)
+    return out
+
+
+class Recognizer:
+    """pocketsphinx with a scene-specific vocabulary and language model."""
+
+    def __init__(self, objects: Sequence[str], synonyms: Mapping[str, str] | None,
+                 config: RecognizerConfig, cache_dir: Path | None = None) -> None:
+        self.config = config
+        model = pocketsphinx.get_model_path()
+        hmm = os.path.join(model, "en-us", "en-us")
+        cmudict = os.path.join(model, "en-us", "cmudict-en-us.dict")
+        wanted = words_of(objects, synonyms) | template_words()
+        prons = _pronunciations(wanted | set(GARBAGE_WORDS), cmudict)
+        garbage = _distinct_garbage(prons, wanted) if config.garbage else []
+        prons = {w: p for w, p in prons.items() if w in wanted or w in garbage}
+        sents = training_sentences(list(objects), synonyms, garbage, garbage_share=config.garbage_share)
+        sents = [[w for w in s if w in prons] for s in sents]
+        named = {w for name in [*objects, *(synonyms or {})] for w in tokens(name) if w != ","}
+        missing = sorted(w for w in named if w not in prons)
+        if missing:
+            log.warning("no pronunciation for %s in the bundled dictionary: the recogniser "
+                        "cannot hear them (use a synonym it knows)", ", ".join(missing))
+        self.vocabulary = frozenset(w for w in wanted if w in prons)
+        entries = [f"{w} {p}" if i == 0 else f"{w}({i + 1}) {p}"
+                   for w in sorted(prons) for i, p in enumerate(prons[w])]
+        dict_text = "\n".join(entries) + "\n"
+        lm_text = arpa(sents, prons)
+        key = hashlib.sha256((dict_text + lm_text).encode()).hexdigest()[:16]
+        folder = cache_dir if cache_dir is not None else Path(".placemate") / "cache" / "speech"
+        folder.mkdir(parents=True, exist_ok=True)
+        dict_file = folder / f"vocab-{key}.dict"
+        lm_file = folder / f"lm-{key}.arpa"
+        for path, text in ((dict_file, dict_text), (lm_file, lm_text)):
+            if not path.exists():
+                tmp = path.with_name(f".{path.name}.{os.getpid()}")
+                tmp.write_text(text)
+                os.replace(tmp, path)
+        self._decoder_args = dict(hmm=hmm, dict=str(dict_file), lm=str(lm_file), samprate=RATE,
+                                  beam=config.beam, lw=config.lw, loglevel="FATAL")
+        self.decoder = pocketsphinx.Decoder(**self._decoder_args)
+        self._batch: pocketsphinx.Decoder | None = None
+        self.garbage = frozenset(garbage)
+        self.redecoded = 0
+        self._audio: list[bytes] = []
+        self._cmn_before = 0.0
+
+    # --- one utterance, fed incrementally ---
+
+    def begin(self) -> None:
+        self._audio = []
+        self._cmn_before = self._cmn0()
+        self.decoder.start_utt()
+
+    def feed(self, pcm: bytes) -> None:
+        self._audio.append(pcm)
+        self.decoder.process_raw(pcm, full_utt=False)
+
+    def _batch_decoder(self) -> pocketsphinx.Decoder:
+        if self._batch is None:
+            self._batch = pocketsphinx.Decoder(**self._decoder_args)
+        return self._batch
+
+    def _cmn0(self) -> float:
+        return float(self.decoder.get_cmn().split(",", 1)[0])
+
+    def finish(self, start: float = 0.0, end: float = 0.0) -> Hearing | None:
+        """End the utterance; None when no word was heard.
+
+        The decoder normalises the channel with a running cepstral mean. When that mean
+        moved a lot during the utterance (the first one, or a new level or microphone), the
+        utterance was decoded against the wrong mean: it is decoded once more with the new
+        one (`CMN_SHIFT`; a loud 1 s "right" is missed without this)."""
+        self.decoder.end_utt()
+        hyp = self.decoder.hyp()
+        if abs(self._cmn0() - self._cmn_before) > CMN_SHIFT:
+            # A decoder that only ever sees whole utterances normalises each by its own mean.
+            self.redecoded += 1
+            batch = self._batch_decoder()
+            batch.start_utt()
+            batch.process_raw(b"".join(self._audio), full_utt=True)
+            batch.end_utt()
+            hyp = batch.hyp()
+            self.decoder.set_cmn(batch.get_cmn())
+        self._audio = []
+        words = hyp.hypstr.split() if hyp is not None else []
+        if not words:
+            return None
+        confidence = float(min(1.0, max(0.0, hyp.prob)))
+        garbage = sum(w in self.garbage for w in words) / len(words)
+        rejected = ""
+        if garbage > self.config.max_garbage:
+            rejected = f"out of vocabulary ({garbage:.0%} of the words are garbage)"
+        elif confidence < self.config.min_confidence:
+            rejected = f"confidence {confidence:.3f} below {self.config.min_confidence}"
+        return Hearing(" ".join(words), confidence, start, end, rejected)
+
+    def decode(self, pcm: bytes) -> Hearing | None:
+        """A whole utterance at once."""
+        self.begin()
+        self.feed(pcm)
+        return self.finish(0.0, len(pcm) / (2 * RATE))
+
+    # --- long audio: split by voice activity ---
+
+    def utterances(self, samples: np.ndarray) -> Iterator[Hearing]:
+        """Every utterance in `samples`, split by the endpointer, decoded as heard."""
+        stream = self.stream()
+        pcm = samples.astype("<i2")
+        step = stream.frame_samples
+        for i in range(0, len(pcm), step):
+            frame = pcm[i : i + step].tobytes()
+            h = stream.push(frame) if i + step <= len(pcm) else stream.close(frame)
+            if h is not None:
+                yield h
+        if len(pcm) % step == 0:
+            h = stream.close(b"")
+            if h is not None:
+                yield h
+
+    def stream(self) -> Stream:
+        return Stream(self)
+
+
+class Stream:
+    """Frames in (as from a microphone), utterances out as soon as each one ends.
+
+    The endpointer only decides where utterances start and end; the decoder gets the raw
+    audio from `PREROLL` seconds before the start (the endpointer's own output clips the
+    first and last sounds) until the end is detected.
+    """
+
+    PREROLL = 0.6
+
+    def __init__(self, recognizer: Recognizer) -> None:
+        c = recognizer.config
+        self.recognizer = recognizer
+        self.endpointer = pocketsphinx.Endpointer(
+            window=c.vad_window, ratio=c.vad_ratio, vad_mode=c.vad_mode, sample_rate=RATE
+        )
+        self.frame_samples = self.endpointer.frame_bytes // 2
+        frames = int((c.vad_window + self.PREROLL) / self.endpointer.frame_length) + 1
+        self.history: deque[bytes] = deque(maxlen=frames)
+        self.in_utterance = False
+        self.start = 0.0
+        self.seconds = 0.0  # audio seen so far
+
+    def push(self, frame: bytes) -> Hearing | None:
+        """One frame of exactly `frame_samples` samples; a Hearing when an utterance ended."""
+        self.seconds += len(frame) / (2 * RATE)
+        self.history.append(frame)
+        speech = self.endpointer.process(frame)
+        rec = self.recognizer
+        if not self.in_utterance:
+            if speech is None:
+                return None
+            self.in_utterance = True
+            self.start = max(0.0, self.endpointer.speech_start - self.PREROLL)
+            rec.begin()
+            rec.feed(b"".join(self.history))
+        else:
+            rec.feed(frame)
+        if not self.endpointer.in_speech:
+            return self._finish(self.endpointer.speech_end)
+        return None
+
+    def close(self, frame: bytes) -> Hearing | None:
+        """The last (possibly short) frame of the stream."""
+        if not self.in_utterance:
+            return None
+        if frame:
+            self.seconds += len(frame) / (2 * RATE)
+            self.recognizer.feed(frame)
+        return self._finish(self.seconds)
+
+    def _finish(self, end: float) -> Hearing | None:
+        self.in_utterance = False
+        self.history.clear()
+        return self.recognizer.finish(self.start, end if end > self.start else self.seconds)
