@@ -43,6 +43,7 @@ def test_text_driver_publishes_utterances_and_expressions(system: System, tmp_pa
     talk.write_text("# a looped transcript\n0.2 yes\n0.4 to the left of the mug\n0.6 what a lovely day\n"
                     "0.8 near the plate\n")
     system.deploy["processes"]["speech"] = {"driver": "text", "path": str(talk), "loop": True,
+                                            "planner_sources": ["planner", "test"],
                                             "synonyms": {"mug": "cup"}}
     system.start("speech")
     system.open()
@@ -91,7 +92,8 @@ def scenario(goal_cell: tuple[int, int], **person: float) -> Scenario:
 
 
 def test_sim_driver_says_what_the_simulated_person_says(system: System) -> None:
-    system.deploy["processes"]["speech"] = {"driver": "sim", "delay": 0.0}
+    system.deploy["processes"]["speech"] = {"driver": "sim", "delay": 0.0,
+                                            "planner_sources": ["planner", "test"]}
     system.start("speech")
     system.open()
     expressions = system.inbox(Expression)
@@ -122,7 +124,8 @@ def test_sim_driver_says_what_the_simulated_person_says(system: System) -> None:
 
 @pytest.mark.skipif(not HAS_TTS, reason="needs espeak-ng and sox (apt-get install -y espeak-ng sox)")
 def test_sim_driver_with_audio_runs_the_whole_speech_chain(system: System) -> None:
-    system.deploy["processes"]["speech"] = {"driver": "sim", "audio": True, "delay": 0.0, "voice": "files"}
+    system.deploy["processes"]["speech"] = {"driver": "sim", "audio": True, "delay": 0.0, "voice": "files",
+                                            "planner_sources": ["planner", "test"]}
     system.start("speech")
     system.open()
     utterances = system.inbox(Utterance)

@@ -33,6 +33,8 @@ class SpeechOptions:
     voice_name: str = "en-us"  # espeak-ng voice of the robot
     voice_speed: int = 160  # words per minute
     synonyms: Mapping[str, str] = field(default_factory=dict)  # spoken name -> scene object
+    # who may tell the speech process the scene and the robot's actions (empty: anyone)
+    planner_sources: tuple[str, ...] = ("planner",)
 
     def __post_init__(self) -> None:
         if self.voice not in VOICES:
@@ -118,8 +120,8 @@ def start(ctx: Context) -> Stop | None:
         if isinstance(driver, PersonDriven):
             driver.on_action(msg)
 
-    ctx.node.subscribe(Scene, on_scene)
-    ctx.node.subscribe(Action, on_action)
+    ctx.node.subscribe(Scene, on_scene, sources=opts.planner_sources)
+    ctx.node.subscribe(Action, on_action, sources=opts.planner_sources)
     if isinstance(driver, PersonDriven):
         ctx.node.subscribe(TrialControl, lambda msg, _h: driver.on_trial(msg))
     ctx.node.serve_stats(listener.stats)
