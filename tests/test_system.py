@@ -78,6 +78,21 @@ def test_the_arm_driver_swaps_by_one_set(system: System) -> None:
     assert kinds[0] == "home" and kinds[-1] == "place"
 
 
+def record_trial(system: System, job: TrialJob, path: Path) -> tuple[TrialOutcome, Path]:
+    """Run one trial while recording every message under the namespace, then stop the
+    system and write the recording to `path`."""
+    assert system.client is not None
+    out = io.BytesIO()
+    recorder = Recorder(out, system.ns)
+    system.client.node.subscribe_raw("**", recorder.add)
+    (outcome,) = run(system, [job])
+    assert outcome.placed, outcome
+    system.close()
+    recorder.finish()
+    path.write_bytes(out.getvalue())
+    return outcome, path
+
+
 def test_tracking_and_speech_replay_recordings(system: System, tmp_path: Path) -> None:
     """Record what a sim person said and did in a trial, then run the same trial with the
     tracking `file` and speech `text` drivers replaying it (both chosen by --set)."""
@@ -87,16 +102,7 @@ def test_tracking_and_speech_replay_recordings(system: System, tmp_path: Path) -
     # they cannot answer the new run's questions, so what they show must carry the trial.
     person = "p_refer=1.0,p_attentive=0.0,p_point=1.0,point_sigma=0.04"
     job = make_jobs(deploy, ["GYR-HF"], [("simple", 1)], 5, person=person)[0]
-    assert system.client is not None
-    out = io.BytesIO()
-    recorder = Recorder(out, system.ns)
-    system.client.node.subscribe_raw("**", recorder.add)
-    (first,) = run(system, [job])
-    assert first.placed
-    system.close()
-    recorder.finish()
-    mcap = tmp_path / "person.mcap"
-    mcap.write_bytes(out.getvalue())
+    first, mcap = record_trial(system, job, tmp_path / "person.mcap")
     # the person's words as a transcript, timed from the first skeleton frame
     messages = list(read(mcap))
     t0 = next(t for topic, t, _ in messages if topic == "kinect/skeleton")
@@ -149,16 +155,7 @@ def test_a_recorded_trial_replays_to_the_same_actions(system: System, tmp_path: 
     system.deploy.update(robot_deploy(**FAST))
     deploy = bring_up(system)
     job = jobs(deploy, [("simple", 1)], seed=7)[0]
-    assert system.client is not None
-    out = io.BytesIO()
-    recorder = Recorder(out, system.ns)
-    system.client.node.subscribe_raw("**", recorder.add)
-    (o,) = run(system, [job])
-    assert o.placed
-    system.close()
-    recorder.finish()
-    mcap = tmp_path / "trial.mcap"
-    mcap.write_bytes(out.getvalue())
+    o, mcap = record_trial(system, job, tmp_path / "trial.mcap")
     inputs = {"trial/control", "gesture/pointing", "language/expression"}
     messages = [m for m in read(mcap) if m[0] in inputs]
     recorded = [(a.step, a.kind, a.cell) for a in o.actions]
