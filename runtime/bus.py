@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -177,6 +178,13 @@ def zenoh_config(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Config:
     if bus.writers and bus.mode == "router":
         conf.insert_json5("access_control", json.dumps(access_control(bus, ns)))
     return conf
+
+
+# zenoh closes a dead TCP link with a 10 s linger that blocks one receive worker; with the
+# default 2 workers a cut link to one host stalls receiving from every host. More workers
+# keep the rest flowing (docs/two-hosts.md). Set before the first session; a user's own
+# ZENOH_RUNTIME wins.
+os.environ.setdefault("ZENOH_RUNTIME", "(rx: (worker_threads: 8))")
 
 
 def open_session(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Session:

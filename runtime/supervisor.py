@@ -245,7 +245,9 @@ def query_status(node: Node, timeout: float = 3.0) -> dict[str, Any] | None:
     replies = node.query(STATUS_SUFFIX, timeout=timeout)
     if not replies:
         return None
-    status: dict[str, Any] = msgpack.unpackb(replies[0][1], raw=False)
+    status: dict[str, Any] = {}
+    for _, data in replies:  # one supervisor per host, each for its own processes
+        status.update(msgpack.unpackb(data, raw=False))
     _wait_for_tokens(node, [n for n, s in status.items() if s.get("state") == "running"], timeout)
     prefix = f"{node.ns}/stats/"
     for key, data in node.query("stats/*", timeout=timeout):

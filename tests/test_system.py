@@ -6,6 +6,10 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
 import urllib.request
 from pathlib import Path
 from typing import Any
@@ -18,7 +22,7 @@ from runtime.messages import Action, Belief, Goal, Scenario, TrialEvent, Utteran
 from runtime.recording import Recorder, read, replay_messages
 from runtime.supervisor import query_status
 from runtime.trials import TrialJob, TrialOutcome, ade_of, make_jobs, run_trials
-from tests.harness import System, robot_deploy
+from tests.harness import REPO, System, robot_deploy
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -76,6 +80,41 @@ def test_the_arm_driver_swaps_by_one_set(system: System) -> None:
     log = system.run_dir / "arm-commands.jsonl"
     kinds = [json.loads(line)["kind"] for line in log.read_text().splitlines()]
     assert kinds[0] == "home" and kinds[-1] == "place"
+
+
+def test_trial_and_record_commands_against_a_running_system(system: System, tmp_path: Path) -> None:
+    """`placemate record` and `placemate trial --json` as a user runs them, in other shells."""
+    system.deploy.update(robot_deploy(**FAST))
+    bring_up(system)
+    mcap, lines, out = tmp_path / "run.mcap", tmp_path / "run.jsonl", tmp_path / "trial.json"
+    cli = [sys.executable, "-m", "runtime.cli"]
+    recorder = subprocess.Popen([*cli, "record", str(mcap), "--deploy", str(system.path), "--duration", "25",
+                                 "--export-json", str(lines)], cwd=REPO, start_new_session=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        trial = subprocess.run([*cli, "trial", "--deploy", str(system.path), "--config", "GYR-HF",
+                                "--task", "simple", "--trials", "1", "--seed", "4", "--json", str(out)],
+                               cwd=REPO, capture_output=True, text=True, timeout=120)
+        assert trial.returncode == 0, trial.stdout + trial.stderr
+        assert "success" in trial.stdout
+        result = json.loads(out.read_text())
+        (row,) = result["results"]
+        assert row["config"] == "GYR-HF" and row["trials"] == 1 and row["success"]["mean"] == 1.0
+        recorder.wait(timeout=60)
+    finally:
+        if recorder.poll() is None:
+            os.killpg(recorder.pid, signal.SIGKILL)
+    channels = {topic for topic, _, _ in read(mcap)}
+    assert {"planner/action", "planner/belief", "arm/state", "trial/event", "kinect/skeleton"} <= channels
+    from mcap.reader import make_reader
+
+    with open(mcap, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    assert {c.message_encoding for c in summary.channels.values()} == {"msgpack"}
+    events = [json.loads(line) for line in lines.read_text().splitlines()]
+    placed = [e for e in events if e["topic"] == "trial/event" and e["message"]["kind"] == "placed"]
+    assert len(placed) == 1 and placed[0]["message"]["src"] == "planner"
 
 
 def record_trial(system: System, job: TrialJob, path: Path) -> tuple[TrialOutcome, Path]:
