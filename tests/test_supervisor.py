@@ -105,3 +105,25 @@ def test_killed_supervisor_leaves_no_orphans(system: System) -> None:
         time.sleep(0.05)
     survivors = [p for p in pids if pid_alive(p)]
     assert not survivors, f"children outlived the supervisor by 2 s: {survivors}"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_process_stops_cleanly_within_two_seconds(system: System, sig: int) -> None:
+    system.deploy["processes"]["testnode"] = {}
+    proc = system.start("testnode")
+    system.open()
+    system.wait_alive("testnode")
+    sent = time.monotonic()
+    os.killpg(proc.pid, sig)
+    assert proc.wait(timeout=2) == 0
+    took = time.monotonic() - sent
+    system.wait_alive("testnode", alive=False, timeout=5)
+    assert "stopping" in system.log_tail("testnode")
+    print(f"stopped {took:.2f} s after {signal.Signals(sig).name}")
+
+
+def test_a_bad_deploy_file_exits_2_naming_the_key(system: System) -> None:
+    system.deploy["processes"]["testnode"] = {"restart": "sometimes"}
+    proc = system.up()
+    assert proc.wait(timeout=20) == 2
+    assert "restart" in system.log_tail("supervisor") and "on-failure" in system.log_tail("supervisor")
