@@ -113,13 +113,47 @@ def _percentiles(samples_s: list[float]) -> tuple[float, float]:
     return float(np.percentile(a, 50)), float(np.percentile(a, 99))
 
 
-class RawSide:
-    """Raw zenoh: bytes straight into callbacks, no codec, no loop."""
+class Side:
+    """One way of talking to the echo process; the measuring loop is shared."""
 
-    def __init__(self, session: zenoh.Session) -> None:
+    name = ""
+
+    def __init__(self) -> None:
         self.got = threading.Event()
         self.done = threading.Event()
         self.arrived = 0
+
+    def send_ping(self) -> None:
+        raise NotImplementedError
+
+    def send_burst(self, end: bool) -> None:
+        raise NotImplementedError
+
+    def round_trip(self) -> float:
+        self.got.clear()
+        t0 = time.perf_counter()
+        self.send_ping()
+        if not self.got.wait(5):
+            raise TimeoutError(f"{self.name} echo did not answer")
+        return time.perf_counter() - t0
+
+    def window(self) -> int:
+        self.done.clear()
+        for _ in range(WINDOW):
+            self.send_burst(end=False)
+        self.send_burst(end=True)
+        if not self.done.wait(60):
+            raise TimeoutError(f"{self.name} burst did not arrive")
+        return self.arrived
+
+
+class RawSide(Side):
+    """Raw zenoh: bytes straight into callbacks, no codec, no loop."""
+
+    name = "raw"
+
+    def __init__(self, session: zenoh.Session) -> None:
+        super().__init__()
         self.sub = session.declare_subscriber(f"{NS}/raw/pong", self._on_pong)
         self.ping = session.declare_publisher(f"{NS}/raw/ping", express=True,
                                               congestion_control=zenoh.CongestionControl.BLOCK)
@@ -136,35 +170,24 @@ class RawSide:
         else:
             self.got.set()
 
-    def round_trip(self) -> float:
-        self.got.clear()
-        t0 = time.perf_counter()
+    def send_ping(self) -> None:
         self.ping.put(self.cmd)
-        if not self.got.wait(5):
-            raise TimeoutError("raw echo did not answer")
-        return time.perf_counter() - t0
 
-    def window(self) -> int:
-        self.done.clear()
-        for _ in range(WINDOW):
-            self.burst.put(self.payload)
-        self.burst.put(b"end")
-        if not self.done.wait(60):
-            raise TimeoutError("raw burst did not arrive")
-        return self.arrived
+    def send_burst(self, end: bool) -> None:
+        self.burst.put(b"end" if end else self.payload)
 
     def close(self) -> None:
         self.sub.undeclare()
 
 
-class TypedSide:
+class TypedSide(Side):
     """placemate's node: typed messages, validation, the loop thread."""
 
+    name = "typed"
+
     def __init__(self, node: Node) -> None:
+        super().__init__()
         self.node = node
-        self.got = threading.Event()
-        self.done = threading.Event()
-        self.arrived = 0
         node.subscribe(ArmCommand, self._on_pong, suffix="typed/pong")
         self.loop = threading.Thread(target=node.run, daemon=True)
         self.loop.start()
@@ -179,36 +202,25 @@ class TypedSide:
         else:
             self.got.set()
 
-    def round_trip(self) -> float:
-        self.got.clear()
-        t0 = time.perf_counter()
+    def send_ping(self) -> None:
         self.node.publish(self.cmd, suffix="typed/ping")
-        if not self.got.wait(5):
-            raise TimeoutError("typed echo did not answer")
-        return time.perf_counter() - t0
 
-    def window(self) -> int:
-        self.done.clear()
-        for _ in range(WINDOW):
-            self.node.publish(self.skel, suffix="typed/burst")
-        self.node.publish(self.end, suffix="typed/burst")
-        if not self.done.wait(60):
-            raise TimeoutError("typed burst did not arrive")
-        return self.arrived
+    def send_burst(self, end: bool) -> None:
+        self.node.publish(self.end if end else self.skel, suffix="typed/burst")
 
     def close(self) -> None:
         self.node.stop()
         self.loop.join(timeout=2)
 
 
-def measure(side: RawSide | TypedSide, rtts: list[float]) -> None:
+def measure(side: Side, rtts: list[float]) -> None:
     for i in range(WARMUP + BLOCK):
         rtt = side.round_trip()
         if i >= WARMUP:
             rtts.append(rtt)
 
 
-def throughput(side: RawSide | TypedSide) -> tuple[float, int]:
+def throughput(side: Side) -> tuple[float, int]:
     t0 = time.perf_counter()
     total = sum(side.window() for _ in range(BURST // WINDOW))
     return total / (time.perf_counter() - t0), BURST - total
