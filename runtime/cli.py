@@ -8,7 +8,6 @@ import json
 import os
 import sys
 import threading
-import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -106,7 +105,6 @@ def cmd_echo(a: argparse.Namespace) -> int:
     msg_type = BY_KEY[a.key]
     node, _ = _client(a.deploy, a.set, "echo")
     count = 0
-    done = threading.Event()
 
     def show(key: str, data: bytes) -> None:
         nonlocal count
@@ -119,7 +117,6 @@ def cmd_echo(a: argparse.Namespace) -> int:
         count += 1
         if a.count and count >= a.count:
             node.stop()
-            done.set()
 
     node.subscribe_raw(a.key, show)
     try:
@@ -282,11 +279,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] in AREA_COMMANDS:
-        mod = importlib.import_module(AREA_COMMANDS[args[0]][0])
-        code: int = mod.cli(args if AREA_COMMANDS[args[0]][0] == "processes.speech.cli" else args[1:])
+        module = AREA_COMMANDS[args[0]][0]
+        # `parse` and `hear` share one module, which needs the subcommand's name
+        code: int = importlib.import_module(module).cli(args if module == "processes.speech.cli" else args[1:])
         return code
     a = build_parser().parse_args(args)
-    started = time.monotonic()
     try:
         code = a.fn(a)
     except ConfigError as e:
@@ -294,8 +291,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
-    if os.environ.get("PLACEMATE_TIMING"):
-        print(f"({time.monotonic() - started:.2f} s)", file=sys.stderr)
     return int(code)
 
 
