@@ -180,11 +180,29 @@ def zenoh_config(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Config:
     return conf
 
 
-# zenoh closes a dead TCP link with a 10 s linger that blocks one receive worker; with the
-# default 2 workers a cut link to one host stalls receiving from every host. More workers
-# keep the rest flowing (docs/two-hosts.md). Set before the first session; a user's own
-# ZENOH_RUNTIME wins.
+# zenoh closes a dead TCP link with a 10 s linger that blocks the worker closing it; with
+# the default 2 receive workers two cut links stall receiving from every host. More workers
+# keep the rest flowing; ws/ links between hosts avoid the linger (docs/two-hosts.md).
+# Set before the first session; a user's own ZENOH_RUNTIME wins.
 os.environ.setdefault("ZENOH_RUNTIME", "(rx: (worker_threads: 8))")
+
+LOOPBACK_HOSTS = ("127.", "localhost", "[::1]")
+
+
+def link_warnings(bus: BusConfig) -> list[str]:
+    """What in `bus` will make a cut link between hosts go unnoticed for ~11 s: tcp/
+    endpoints off loopback, whose dead links zenoh closes with a 10 s linger (ws/, tls/ and
+    quic/ links showed no such delay when measured: docs/two-hosts.md)."""
+    warnings = []
+    for name in ("connect", "listen", "router_listen"):
+        for endpoint in getattr(bus, name):
+            protocol, _, address = endpoint.partition("/")
+            if protocol == "tcp" and not address.startswith(LOOPBACK_HOSTS):
+                warnings.append(
+                    f"bus.{name}: {endpoint!r} leaves this host over tcp: when the link is cut, zenoh closes "
+                    f"it with a 10 s linger, and the other host's processes stay alive here for up to ~11 s "
+                    f"instead of the lease; use ws/{address} (docs/two-hosts.md)")
+    return warnings
 
 
 def open_session(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Session:

@@ -61,8 +61,12 @@ def cmd_check(a: argparse.Namespace) -> int:
     except ConfigError as e:
         print(f"{a.deploy}: {e}", file=sys.stderr)
         return 2
+    from runtime.bus import link_warnings
+
     procs = ", ".join(f"{n} ({p.driver or '-'})" for n, p in deploy.processes.items())
     print(f"{a.deploy}: ok; namespace {deploy.ns}; processes: {procs}")
+    for warning in link_warnings(deploy.bus):
+        print(f"{a.deploy}: warning: {warning}", file=sys.stderr)
     return 0
 
 

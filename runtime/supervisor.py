@@ -25,7 +25,7 @@ from typing import IO, Any
 
 import msgpack
 
-from runtime.bus import STATUS_SUFFIX, alive_key
+from runtime.bus import STATUS_SUFFIX, alive_key, link_warnings
 from runtime.config import ConfigError, Deploy, ProcessConfig, load_deploy
 from runtime.node import Node
 from runtime.process import setup_logging
@@ -181,6 +181,8 @@ class Supervisor:
         signal.signal(signal.SIGINT, lambda *_: node.stop())
         log.info("supervising %s; run folder %s; bus %s %s", ", ".join(self.children), self.run_dir,
                  "router on" if hosts_router else "peer of", ", ".join(bus.router_listen))
+        for warning in link_warnings(bus):
+            log.warning("%s", warning)
         try:
             node.run()
         finally:

@@ -94,3 +94,15 @@ def test_shipped_deploy_files_check() -> None:
     for p in sorted((REPO / "deploy").glob("*.toml")):
         res = run_check(str(p))
         assert res.returncode == 0, f"{p.name}: {res.stderr}"
+        assert "warning" not in res.stderr, f"{p.name}: {res.stderr}"
+
+
+def test_tcp_endpoints_off_loopback_are_warned_about(tmp_path: Path) -> None:
+    """A tcp/ link between hosts lingers 10 s when cut (docs/two-hosts.md): the deploy file
+    still loads, and `check` names the key and the ws/ endpoint to use instead."""
+    p = write(tmp_path, GOOD)
+    res = run_check(str(p), "--set", 'bus.connect=["tcp/10.0.0.5:7447"]', "--set", 'bus.listen=["tcp/127.0.0.1:0"]')
+    assert res.returncode == 0, res.stderr
+    warnings = [line for line in res.stderr.splitlines() if "warning" in line]
+    assert len(warnings) == 1, res.stderr
+    assert "bus.connect" in warnings[0] and "ws/10.0.0.5:7447" in warnings[0], warnings[0]

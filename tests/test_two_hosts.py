@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -27,7 +26,7 @@ from typing import Any
 import pytest
 
 from tests import netns
-from tests.harness import REPO, to_toml
+from tests.harness import REPO, stop_groups, to_toml
 
 BRAIN, BODY = "brain", "body"
 CUT_S = 3.0
@@ -116,16 +115,7 @@ class Robot:
                          for label in self.procs)
 
     def stop(self) -> None:
-        for p in self.procs.values():
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=5)
+        stop_groups(self.procs.values(), timeout=10)
 
 
 def deploy_copy(tmp: Path, arm_time_scale: float) -> Path:
@@ -217,7 +207,7 @@ def test_a_trial_completes_across_two_hosts(hosts: netns.HostPair, tmp_path: Pat
 
 HOLD_MARGIN_S = 0.7  # the arm's session may notice the planner gone a little after the probe's
 MAX_LEASE_S = 1.0  # a 3 s cut must outlast the lease, or nobody notices it
-STALL_HINT = " (a session stalled closing its dead links? see docs/two-hosts.md, zenoh rx workers)"
+STALL_HINT = " (a session stalled closing its dead links: tcp/ endpoints? see docs/two-hosts.md)"
 
 
 def arm_lines(lines: list[Line], t0: float, t1: float) -> list[Line]:
@@ -308,3 +298,79 @@ def test_a_link_cut_mid_trial(hosts: netns.HostPair, tmp_path: Path) -> None:
             f"joints moved up to {moved:.4f} rad; busy/last_id seen: "
             f"{sorted({(x['busy'], x['last_id']) for x in held})}")
         assert finished is not None and finished["last_ok"], f"the held command did not finish ok: {finished}"
+
+
+# Bus members per host and the raw messages each sends a second: traffic in flight when a
+# link is cut is what made closing a dead tcp link linger.
+LOAD_RATES = {"brain-1": 100.0, "brain-2": 20.0, "brain-3": 0.0, "body-1": 100.0, "body-2": 30.0, "body-3": 5.0,
+              "body-4": 0.0}
+CUTS = 5
+NOTICE_MARGIN_S = 1.0  # a cut is noticed within the lease plus this, by every member, every time
+
+
+@pytest.mark.timeout(150)
+def test_every_cut_is_noticed_within_the_lease(hosts: netns.HostPair, tmp_path: Path) -> None:
+    """Five cuts in a row, with the bus settings of deploy/two-host.toml: every member on each
+    host sees every member of the other host go within the lease (+1 s), and come back.
+    With tcp/ endpoints some member notices up to ~11 s late in most cuts (zenoh's 10 s
+    linger closing a dead tcp link), and this fails by the second cut."""
+    from runtime.config import load_deploy
+
+    deploy = deploy_copy(tmp_path, arm_time_scale=1.0)
+    lease = load_deploy(deploy).bus.lease
+    members = {"router": BRAIN, **{n: BRAIN if n.startswith(BRAIN) else BODY for n in LOAD_RATES}}
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    lines: dict[str, Lines] = {}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+    def wait_pairs(pairs: list[tuple[str, str]], up: bool, starts: dict[str, int],
+                   deadline: float) -> dict[tuple[str, str], float | None]:
+        """When `me` saw `other` come up (or go), for each pair; None if not by the deadline."""
+        seen: dict[tuple[str, str], float | None] = {}
+        for me, other in pairs:
+            try:
+                _, line = lines[me].wait(alive(other, up), max(0.0, deadline - time.monotonic()),
+                                         f"{me} seeing {other} {'up' if up else 'gone'}", start=starts.get(me, 0))
+                seen[(me, other)] = line["t"]
+            except TimeoutError:
+                seen[(me, other)] = None
+        return seen
+
+    try:
+        for name, host in members.items():
+            argv = [sys.executable, "-m", "tests.link_cut_peer", str(deploy), name, str(LOAD_RATES.get(name, 0.0))]
+            with open(tmp_path / f"{name}.log", "ab") as log:
+                procs[name] = subprocess.Popen(hosts.command(host, argv + (["--router"] if name == "router" else [])),
+                                               stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL,
+                                               cwd=REPO, env=env, start_new_session=True)
+            lines[name] = Lines(procs[name].stdout, tmp_path / f"{name}.jsonl")
+        every_pair = [(me, other) for me in members for other in members if me != other]
+        cross = [(me, other) for me, other in every_pair if members[me] != members[other]]
+        missing = [p for p, t in wait_pairs(every_pair, True, {}, time.monotonic() + 60).items() if t is None]
+        assert not missing, f"never saw each other (watcher, member): {missing}"
+        notice: list[float] = []
+        back: list[float] = []
+        for cut in range(1, CUTS + 1):
+            starts = {name: len(lines[name]) for name in members}
+            t_cut = time.monotonic()
+            hosts.set_link(False)
+            try:
+                gone = wait_pairs(cross, False, starts, t_cut + lease + NOTICE_MARGIN_S)
+            finally:
+                hosts.set_link(True)
+            t_restore = time.monotonic()
+            late = sorted(p for p, t in gone.items() if t is None)
+            assert not late, (
+                f"cut {cut}: not noticed within {lease + NOTICE_MARGIN_S:.1f} s by (watcher, member) {late}; "
+                f"are the endpoints of deploy/two-host.toml tcp/? (zenoh lingers 10 s closing a dead tcp link; "
+                f"see docs/two-hosts.md)")
+            notice += [t - t_cut for t in gone.values() if t is not None]
+            returned = wait_pairs(cross, True, starts, t_restore + 15)
+            absent = sorted(p for p, t in returned.items() if t is None)
+            assert not absent, f"cut {cut}: not back within 15 s of the link returning: {absent}"
+            back += [t - t_restore for t in returned.values() if t is not None]
+        print(f"{CUTS} cuts, {len(cross)} watcher/member pairs across the link: noticed after "
+              f"{min(notice):.2f}-{max(notice):.2f} s (lease {lease} s), back {min(back):.2f}-{max(back):.2f} s "
+              f"after the link returned")
+    finally:
+        stop_groups(procs.values(), timeout=10)
