@@ -97,15 +97,15 @@ def _finite(lo: float, hi: float) -> st.SearchStrategy[float]:
     return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
 
 
-def off_table_xy(size: tuple[float, float]) -> st.SearchStrategy[tuple[float, float]]:
-    """A point that is not on a table of `size` (at least 5 cm off an edge)."""
+def off_table_xy(size: tuple[float, float], off: float = 0.05) -> st.SearchStrategy[tuple[float, float]]:
+    """A point that is not on a table of `size` (at least `off` metres off an edge)."""
     tx, ty = size
     anywhere = _finite(-COORD, COORD)
     return st.one_of(
-        st.tuples(_finite(-COORD, -0.05), anywhere),
-        st.tuples(_finite(tx + 0.05, COORD), anywhere),
-        st.tuples(anywhere, _finite(-COORD, -0.05)),
-        st.tuples(anywhere, _finite(ty + 0.05, COORD)),
+        st.tuples(_finite(-COORD, -off), anywhere),
+        st.tuples(_finite(tx + off, COORD), anywhere),
+        st.tuples(anywhere, _finite(-COORD, -off)),
+        st.tuples(anywhere, _finite(ty + off, COORD)),
     )
 
 
@@ -151,8 +151,10 @@ def absurd_messages(size: tuple[float, float], objects: set[str]) -> dict[str, s
             lambda user, joints, conf: Skeleton(user, joints, {k: conf for k in joints}),
             st.integers(0, 1 << 16), st.dictionaries(st.sampled_from(JOINT_NAMES), far, max_size=15),
             _finite(0.0, 1.0)),
-        # The planner takes pointings from the tracker only and targets on the table only.
-        Pointing.KEY: st.builds(Pointing, st.sampled_from(("left", "right")), far, xy, _finite(0.0, 1.0)),
+        # The planner takes pointings from the tracker only, and targets on the table or
+        # within its 0.15 m pointing_margin only.
+        Pointing.KEY: st.builds(Pointing, st.sampled_from(("left", "right")), far, off_table_xy(size, 0.2),
+                                _finite(0.0, 1.0)),
         # Nothing running subscribes to utterances but the speech process (it publishes them).
         Utterance.KEY: st.builds(lambda text, c, s, d: Utterance(text, c, s, s + d), junk_text(),
                                  _finite(0.0, 1.0), _finite(0.0, 1e12), _finite(0.0, 1e6)),

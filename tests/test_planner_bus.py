@@ -206,3 +206,10 @@ def test_inputs_from_other_publishers_and_off_table_pointing_change_nothing(syst
     assert stats["rejected"].get("language/expression from test", 0) == 5
     committed = beliefs.get(lambda b: b.trial == 1 and b.committed, timeout=10)
     assert committed.p_max == pytest.approx(1 / 135, rel=1e-3)
+    # A pointing within pointing_margin (0.15 m) of the table is the spread of an aim at an
+    # edge cell: it counts, for that edge cell.
+    edge = (0, 7)
+    start = len(beliefs)
+    system.publish(Pointing(arm="right", origin=(1.5, 0.9, 0.5), target=(-0.10, GRID.center(edge)[1]),
+                            confidence=1.0))
+    assert beliefs.get(lambda b: b.trial == 1 and b.argmax == edge, timeout=10, start=start).p_max > 1 / 135

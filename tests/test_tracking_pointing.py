@@ -97,6 +97,9 @@ def test_table_hit_cases() -> None:
     assert table_hit((1.5, 0.9, 0.7), (-1.0, 0.0, 0.0), TABLE) is None  # level
     assert table_hit((1.5, 0.9, -0.1), (-1.0, 0.0, -1.0), TABLE) is None  # starts below
     assert table_hit((1.5, 0.9, 0.7), (-1.0, 3.0, -1.0), TABLE) is None  # lands off the side
+    # Within a margin an off-table hit is reported where it lands, not moved onto the table.
+    assert table_hit((1.5, 0.9, 0.7), (-1.0, 1.1, -0.7), TABLE, 0.15) == pytest.approx((0.5, 2.0))
+    assert table_hit((1.5, 0.9, 0.7), (-1.0, 1.2, -0.7), TABLE, 0.15) is None  # 0.2 m off
 
 
 @pytest.mark.parametrize("ray", ["shoulder", "elbow"])
@@ -139,6 +142,17 @@ def test_rest_ceiling_and_off_table_give_no_target() -> None:
     beyond = run(tracker(), body({"right": (-1.0, 0.0, -0.15)}))  # past the robot's edge
     assert all(r.pointing is None for r in beyond)
     assert beyond[-1].arms[1].state == "raised"
+
+
+def test_aims_just_past_an_edge_are_reported_where_they_land() -> None:
+    """The spread of an aim at an edge cell reaches past the edge: those frames keep their
+    off-table target (within edge_margin), so a gesture's targets do not lean inward."""
+    just_past = (-0.10, centre(0, 7)[1])
+    p = run(tracker(), body(toward("right", just_past)))[-1].pointing
+    assert p is not None and math.dist(p.target, just_past) < 0.01
+    assert all(r.pointing is None for r in run(tracker(edge_margin=0.0), body(toward("right", just_past))))
+    with pytest.raises(ValueError, match="edge_margin"):
+        TrackingOptions(edge_margin=-0.1)
 
 
 def test_missing_nan_and_low_confidence_joints_give_no_pointing() -> None:

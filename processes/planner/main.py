@@ -84,6 +84,9 @@ class PlannerOptions:
     arm_timeout: float = 30.0  # s: an arm command not done by then aborts the trial
     k: float = 0.995  # probability the goal stays put per step
     sigma: float = 0.12  # pointing spread, m
+    # m: a pointing this far off the table is the tracker's spread around an aim at an edge
+    # cell and counts (tracking's edge_margin); one farther off is ignored and counted
+    pointing_margin: float = 0.15
     reachable_only: bool = True  # HOVER/PLACE only where the arm's clearance map allows
     resume_within: float = 120.0  # s: a trial checkpoint older than this is not resumed
     # who may feed the belief and report the arm (empty: anyone); others are rejected, counted
@@ -98,6 +101,8 @@ class PlannerOptions:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be positive seconds, got {v}")
+        if not (math.isfinite(self.pointing_margin) and 0.0 <= self.pointing_margin <= 1.0):
+            raise ValueError(f"pointing_margin: must be within 0..1 metres, got {self.pointing_margin}")
         if self.preview_period > 0.1:
             raise ValueError(f"preview_period: must be <= 0.1 s (10 Hz), got {self.preview_period}")
         self.model_config()
@@ -240,7 +245,8 @@ class Planner:
             self.ignore("pointing outside a trial")
             return
         x, y = msg.target
-        if not (0.0 <= x <= self.grid.size[0] and 0.0 <= y <= self.grid.size[1]):
+        m = self.options.pointing_margin
+        if not (-m <= x <= self.grid.size[0] + m and -m <= y <= self.grid.size[1] + m):
             self.ignore("pointing off the table")
             return
         t.window.add_pointing(msg.target)

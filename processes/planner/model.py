@@ -234,9 +234,10 @@ class PlacementModel:
 
     @cached_property
     def on_table(self) -> np.ndarray:
-        """(n,) the mass of N(cell centre, sigma^2 I) that falls on the table. The tracker
-        reports only targets on the table, so near an edge the reported targets lean inward;
-        dividing by this mass makes the calibrated pointing density a proper conditional."""
+        """(n,) the mass of N(cell centre, sigma^2 I) that falls on the table. A person aims
+        at the table, not past it (and the tracker drops targets more than a few centimetres
+        off it), so near an edge the reported targets lean inward; dividing by this mass makes
+        the calibrated pointing density a proper conditional."""
         sigma = self.config.sigma
         root2 = math.sqrt(2.0) * sigma
 

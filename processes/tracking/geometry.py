@@ -84,16 +84,16 @@ class Extrinsic:
 
 
 def table_hit(
-    origin: Vec3, direction: Vec3, size: tuple[float, float]
+    origin: Vec3, direction: Vec3, size: tuple[float, float], margin: float = 0.0
 ) -> tuple[float, float] | None:
-    """Where the ray from `origin` along `direction` (table frame) meets the table top
-    z = 0 inside [0, Tx] x [0, Ty]; None if it rises, runs level, starts below the top or
-    lands off the table."""
+    """Where the ray from `origin` along `direction` (table frame) meets the table top's
+    plane z = 0 inside [-margin, Tx + margin] x [-margin, Ty + margin]; None if it rises,
+    runs level, starts below the top or lands farther off the table."""
     if direction[2] >= 0.0 or origin[2] <= 0.0:
         return None
     s = -origin[2] / direction[2]
     x = origin[0] + s * direction[0]
     y = origin[1] + s * direction[1]
-    if 0.0 <= x <= size[0] and 0.0 <= y <= size[1]:
+    if -margin <= x <= size[0] + margin and -margin <= y <= size[1] + margin:
         return (x, y)
     return None

@@ -14,9 +14,11 @@ must stay below `steady_speed`. An arm still rising, lowering or swinging to a n
 therefore gives no target, however straight and raised it is.
 
 While an arm points, its ray (shoulder->hand, or elbow->hand) is cast onto the table top
-through the extrinsic; a ray that rises, runs level or lands off the table gives no
-target. A frame with a missing, non-finite or low-confidence joint of the arm (or of the
-spine) gives no pointing for that arm. Targets are smoothed by a One Euro filter that
+through the extrinsic; a ray that rises, runs level or lands more than `edge_margin` off
+the table gives no target (one that lands within it is reported where it lands, off the
+table: dropping it would pull the targets of an aim at an edge cell inward). A frame with
+a missing, non-finite or low-confidence joint of the arm (or of the spine) gives no
+pointing for that arm. Targets are smoothed by a One Euro filter that
 restarts with every gesture.
 """
 
@@ -70,6 +72,9 @@ class TrackingOptions:
     # turn it at 60-280 deg/s. The window's slope needs >= 3 frames.
     steady_speed: float = 40.0  # deg/s: the fastest a ray may turn and still give targets
     steady_window: float = 0.2  # s over which the ray's angular speed is measured
+    # Hits this far (m) off the table's edge are still reported, where they land: dropping
+    # them would pull the targets of a gesture at an edge cell inward.
+    edge_margin: float = 0.15
     sensor_xyz: tuple[float, float, float] = DEFAULT_SENSOR_XYZ  # Kinect origin, table frame
     sensor_rpy: tuple[float, float, float] = DEFAULT_SENSOR_RPY  # Kinect roll, pitch, yaw
     # Whose `planner/action` the sim person answers (others are rejected and counted);
@@ -93,6 +98,8 @@ class TrackingOptions:
             raise ValueError(f"steady_speed: must be > 0 degrees per second, got {self.steady_speed}")
         if not (math.isfinite(self.steady_window) and 0 < self.steady_window <= 2.0):
             raise ValueError(f"steady_window: must be within (0, 2] seconds, got {self.steady_window}")
+        if not (math.isfinite(self.edge_margin) and 0.0 <= self.edge_margin <= 1.0):
+            raise ValueError(f"edge_margin: must be within 0..1 metres, got {self.edge_margin}")
         if not all(isinstance(s, str) and 0 < len(s) <= 64 for s in self.action_sources):
             raise ValueError("action_sources: process names (1..64 characters), e.g. [\"planner\"]")
 
@@ -107,7 +114,7 @@ class ArmReading:
     pose: str
     elevation: float | None  # the ray's elevation, degrees
     origin: Vec3 | None  # the ray's start, table frame
-    target: tuple[float, float] | None  # smoothed table point, while raised and on the table
+    target: tuple[float, float] | None  # smoothed table point, while raised and on the table (+ margin)
     confidence: float
     since: float | None  # while raised: when the gesture started (its first "enter" frame)
     speed: float | None  # the ray's angular speed over steady_window, deg/s (None: too few frames)
@@ -203,7 +210,7 @@ class _Arm:
                 origin = ext.to_table(s_k if o.ray == "shoulder" else e_k)
                 ray = sub(h, origin)
                 elevation = elevation_deg(ray)
-                hit = table_hit(origin, ray, size)
+                hit = table_hit(origin, ray, size, o.edge_margin)
                 trust = min(conf[self.shoulder], conf[self.elbow], conf[self.hand])
                 confidence = max(0.0, min(1.0, trust * math.cos(math.radians(bend))))
         self._advance(t, pose)
