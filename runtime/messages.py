@@ -55,6 +55,15 @@ class MessageError(ValueError):
 
 
 # --- validation helpers: each takes the map, the key and the dotted path for errors ---
+#
+# Each helper first accepts the common well-formed case with exact-type checks and no string
+# formatting (msgpack gives exactly float, int, str and list), then falls back to the full
+# check, which accepts the same values and names the field of anything else. Decoding is on
+# every message's path, so the fast case matters; `tests/test_messages.py` checks that both
+# ways agree.
+
+_INF = math.inf
+MAX_INT = 1 << 62
 
 
 def _get(m: Mapping[str, Any], key: str, path: str) -> Any:
@@ -63,7 +72,18 @@ def _get(m: Mapping[str, Any], key: str, path: str) -> Any:
     return m[key]
 
 
-def _num(v: Any, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+def _in_range(v: Any, lo: float, hi: float) -> bool:
+    """The fast case of `_num`: a finite float within [lo, hi] (NaN fails every comparison)."""
+    return type(v) is float and lo <= v <= hi and -_INF < v < _INF
+
+
+def _num(v: Any, where: str, lo: float = -_INF, hi: float = _INF) -> float:
+    if _in_range(v, lo, hi):
+        return v  # type: ignore[no-any-return]
+    return _checked_num(v, where, lo, hi)
+
+
+def _checked_num(v: Any, where: str, lo: float, hi: float) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise MessageError(where, f"expected a number, got {type(v).__name__}")
     f = float(v)
@@ -74,7 +94,7 @@ def _num(v: Any, where: str, lo: float = -math.inf, hi: float = math.inf) -> flo
     return f
 
 
-def _int(v: Any, where: str, lo: int = -(1 << 62), hi: int = 1 << 62) -> int:
+def _int(v: Any, where: str, lo: int = -MAX_INT, hi: int = MAX_INT) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
         raise MessageError(where, f"expected an integer, got {type(v).__name__}")
     if not lo <= v <= hi:
@@ -91,6 +111,8 @@ def _str(v: Any, where: str, max_len: int = MAX_NAME_LEN) -> str:
 
 
 def _choice(v: Any, where: str, choices: Sequence[str]) -> str:
+    if type(v) is str and v in choices:
+        return v
     s = _str(v, where)
     if s not in choices:
         raise MessageError(where, f"must be one of {', '.join(choices)}; got {s!r}")
@@ -127,7 +149,21 @@ def _map(v: Any, where: str, max_len: int = MAX_ITEMS) -> dict[Any, Any]:
     return v
 
 
+def _fast_vec(v: Any, n: int, bound: float = MAX_COORD) -> tuple[float, ...] | None:
+    """The fast case of `_vec`: a list of n floats within [-bound, bound]; else None."""
+    if type(v) is not list or len(v) != n:
+        return None
+    for x in v:
+        if not (type(x) is float and -bound <= x <= bound):
+            return None
+    return tuple(v)
+
+
 def _vec(v: Any, where: str, n: int, bound: float = MAX_COORD) -> tuple[float, ...]:
+    return _fast_vec(v, n, bound) or _checked_vec(v, where, n, bound)
+
+
+def _checked_vec(v: Any, where: str, n: int, bound: float) -> tuple[float, ...]:
     items = _list(v, where)
     if len(items) != n:
         raise MessageError(where, f"expected {n} numbers, got {len(items)}")
@@ -135,7 +171,11 @@ def _vec(v: Any, where: str, n: int, bound: float = MAX_COORD) -> tuple[float, .
 
 
 def _xy(v: Any, where: str) -> tuple[float, float]:
-    x, y = _vec(v, where, 2)
+    if type(v) is list and len(v) == 2:
+        x, y = v
+        if type(x) is float and type(y) is float and -MAX_COORD <= x <= MAX_COORD and -MAX_COORD <= y <= MAX_COORD:
+            return (x, y)
+    x, y = _checked_vec(v, where, 2, MAX_COORD)
     return (x, y)
 
 
@@ -149,6 +189,14 @@ def _opt_xy(v: Any, where: str) -> tuple[float, float] | None:
 
 
 def _cell(v: Any, where: str) -> tuple[int, int]:
+    if type(v) is list and len(v) == 2:
+        ix, iy = v
+        if type(ix) is int and type(iy) is int and 0 <= ix <= MAX_CELLS and 0 <= iy <= MAX_CELLS:
+            return (ix, iy)
+    return _checked_cell(v, where)
+
+
+def _checked_cell(v: Any, where: str) -> tuple[int, int]:
     items = _list(v, where)
     if len(items) != 2:
         raise MessageError(where, f"expected [ix, iy], got {len(items)} items")
@@ -194,15 +242,26 @@ class Header:
 
     @classmethod
     def from_wire(cls, m: Mapping[str, Any]) -> Header:
-        v = _int(_get(m, "v", ""), "v")
-        if v != WIRE_VERSION:
-            raise MessageError("v", f"unsupported wire version {v}, this build speaks {WIRE_VERSION}")
-        return cls(
-            stamp=_num(_get(m, "stamp", ""), "stamp", 0.0),
-            src=_str(_get(m, "src", ""), "src"),
-            seq=_int(_get(m, "seq", ""), "seq", 0),
-            v=v,
-        )
+        v: Any = m.get("v")
+        stamp: Any = m.get("stamp")
+        src: Any = m.get("src")
+        seq: Any = m.get("seq")
+        if (v == WIRE_VERSION and type(v) is int and _in_range(stamp, 0.0, _INF)
+                and type(src) is str and len(src) <= MAX_NAME_LEN and type(seq) is int and 0 <= seq <= MAX_INT):
+            return cls(stamp=stamp, src=src, seq=seq, v=v)
+        return _checked_header(m)
+
+
+def _checked_header(m: Mapping[str, Any]) -> Header:
+    v = _int(_get(m, "v", ""), "v")
+    if v != WIRE_VERSION:
+        raise MessageError("v", f"unsupported wire version {v}, this build speaks {WIRE_VERSION}")
+    return Header(
+        stamp=_num(_get(m, "stamp", ""), "stamp", 0.0),
+        src=_str(_get(m, "src", ""), "src"),
+        seq=_int(_get(m, "seq", ""), "seq", 0),
+        v=v,
+    )
 
 
 class Message(Protocol):
@@ -233,16 +292,16 @@ class Skeleton:
 
     @classmethod
     def from_wire(cls, m: Mapping[str, Any]) -> Skeleton:
-        joints_in = _map(_get(m, "joints", ""), "joints")
-        joints = {
-            _choice(k, "joints.<name>", JOINT_NAMES): _xyz(v, f"joints.{k}")
-            for k, v in joints_in.items()
-        }
-        conf_in = _map(_get(m, "confidence", ""), "confidence")
-        conf = {
-            _choice(k, "confidence.<name>", JOINT_NAMES): _num(v, f"confidence.{k}", 0.0, 1.0)
-            for k, v in conf_in.items()
-        }
+        # a skeleton has 30 values: a field's path is only formatted when its value is bad
+        joints: dict[str, tuple[float, float, float]] = {}
+        for k, v in _map(_get(m, "joints", ""), "joints").items():
+            name = _choice(k, "joints.<name>", JOINT_NAMES)
+            xyz = _fast_vec(v, 3) or _xyz(v, f"joints.{name}")
+            joints[name] = (xyz[0], xyz[1], xyz[2])
+        conf: dict[str, float] = {}
+        for k, v in _map(_get(m, "confidence", ""), "confidence").items():
+            name = _choice(k, "confidence.<name>", JOINT_NAMES)
+            conf[name] = v if _in_range(v, 0.0, 1.0) else _num(v, f"confidence.{name}", 0.0, 1.0)
         return cls(user=_int(_get(m, "user", ""), "user", 0, 1 << 16), joints=joints, confidence=conf)
 
 

@@ -114,3 +114,34 @@ def test_subscription_accepts_only_named_sources(tmp_path: Path) -> None:
             assert time.monotonic() < deadline, "the intruder's command was never seen"
             time.sleep(0.01)
         assert [m.id for m in got.messages()] == [1]
+
+
+def test_handlers_run_on_the_loop_thread_and_a_full_queue_drops(tmp_path: Path) -> None:
+    """Samples reach handlers only through the loop; past QUEUE_DEPTH they are dropped and
+    counted, while `post()` is never dropped."""
+    import threading
+
+    from runtime.bus import BusConfig
+    from runtime.node import QUEUE_DEPTH, Node
+
+    node = Node("solo", f"placemate/test-{tmp_path.name}", BusConfig(connect=(), listen=()))
+    try:
+        seen: list[tuple[int, threading.Thread]] = []
+        node.subscribe(ArmCommand, lambda m, h: seen.append((m.id, threading.current_thread())))
+        extra = 10
+        for i in range(QUEUE_DEPTH + extra):  # no loop runs yet, so the queue fills
+            node.publish(ArmCommand(id=i, kind="home", xy=None))
+        deadline = time.monotonic() + 10
+        while node.dropped < extra:
+            assert time.monotonic() < deadline, f"dropped {node.dropped}, expected {extra}"
+            time.sleep(0.01)
+        node.post(node.stop)  # the queue is full, yet this runs: after everything queued before it
+        loop = threading.Thread(target=node.run)
+        loop.start()
+        loop.join(timeout=10)
+        assert not loop.is_alive()
+        assert [i for i, _ in seen] == list(range(QUEUE_DEPTH))
+        assert {t for _, t in seen} == {loop}
+        assert node.stats()["dropped"] == extra
+    finally:
+        node.close()

@@ -12,11 +12,20 @@ from hypothesis import strategies as st
 
 from runtime.messages import (
     BY_KEY,
+    MAX_COORD,
     MESSAGE_TYPES,
     ArmCommand,
     Header,
     MessageError,
     Pointing,
+    _cell,
+    _checked_cell,
+    _checked_header,
+    _checked_num,
+    _checked_vec,
+    _num,
+    _vec,
+    _xy,
     decode,
     encode,
     from_plain,
@@ -126,6 +135,37 @@ def test_one_corrupted_field_raises_only_message_error(sample: object, key: str,
         m[k] = value
     with contextlib.suppress(MessageError):
         decode(type(sample), bytes(msgpack.packb(m, use_bin_type=True)))  # type: ignore[arg-type]
+
+
+def _outcome(f: object, *args: object) -> tuple[str, object]:
+    try:
+        return ("ok", f(*args))  # type: ignore[operator]
+    except MessageError as e:
+        return ("rejected", e.field)
+
+
+scalar = (st.none() | st.booleans() | st.integers(-(2**63), 2**63 - 1) | st.floats()
+          | st.floats(-MAX_COORD - 1, MAX_COORD + 1) | st.text(max_size=4))
+value = scalar | st.lists(scalar, max_size=4) | st.lists(st.integers(-3, 2**16 + 3), max_size=3)
+
+
+@settings(max_examples=500, deadline=None)
+@given(v=value)
+def test_fast_checks_agree_with_the_full_ones(v: object) -> None:
+    """The decoders' fast paths accept only what the full checks accept, as the same value."""
+    assert _outcome(_num, v, "x", 0.0, 1.0) == _outcome(_checked_num, v, "x", 0.0, 1.0)
+    assert _outcome(_num, v, "x") == _outcome(_checked_num, v, "x", -math.inf, math.inf)
+    assert _outcome(_vec, v, "x", 3) == _outcome(_checked_vec, v, "x", 3, MAX_COORD)
+    assert _outcome(_xy, v, "x") == _outcome(_checked_vec, v, "x", 2, MAX_COORD)
+    assert _outcome(_cell, v, "x") == _outcome(_checked_cell, v, "x")
+
+
+@settings(max_examples=500, deadline=None)
+@given(v=st.just(1) | value, stamp=st.floats(0.0) | value, src=st.text(max_size=70) | value,
+       seq=st.integers(0, 2**63) | value)
+def test_fast_header_agrees_with_the_full_check(v: object, stamp: object, src: object, seq: object) -> None:
+    m = {"v": v, "stamp": stamp, "src": src, "seq": seq}
+    assert _outcome(Header.from_wire, m) == _outcome(_checked_header, m)
 
 
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
