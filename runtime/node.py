@@ -1,23 +1,20 @@
 """A process's connection to the bus and its event loop.
 
 Every handler and timer of a node runs on the thread that called `run()`, one at a
-time, so process logic needs no locks. zenoh's own threads never run Python: each
-subscription's samples reach a thread of zenoh-python's (a callback with `indirect`),
-which only copies the payload onto a bounded queue (dropping, and counting, when it is
-full) and wakes the loop. Driver threads hand work to the loop with `post()`.
+time, so process logic needs no locks. zenoh's callbacks only put the raw sample on
+a bounded queue (dropping, and counting, when it is full): they never block zenoh.
+Driver threads hand work to the loop with `post()`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import heapq
 import itertools
 import logging
-import os
-import select
+import queue
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -53,15 +50,11 @@ class Node:
         self.name = name
         self.ns = ns
         self.session = busmod.open_session(bus, name, ns)
-        # What the loop is to run, and an eventfd that wakes it: writing one releases the GIL,
-        # so the woken loop takes the GIL at once (a queue's condition wakes it while the
-        # waker still holds the GIL, and it must wait for it a second time). The depth is
+        # SimpleQueue is C-implemented: a hand-off costs a few microseconds. Its depth is
         # bounded by counting, so a flood from the network drops instead of growing memory.
-        self._events: deque[Callable[[], None]] = deque()
-        self._wake = os.eventfd(0, os.EFD_NONBLOCK | os.EFD_CLOEXEC)
-        self._lock = threading.Lock()  # for the wake-up, which close() closes, and `dropped`
-        self._poll = select.poll()
-        self._poll.register(self._wake, select.POLLIN)
+        self._events: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self._pending = 0
+        self._pending_lock = threading.Lock()
         self._timers: list[_Timer] = []
         self._order = itertools.count()
         self._stop = threading.Event()
@@ -130,7 +123,7 @@ class Node:
             data = busmod.payload_bytes(sample)
             self._enqueue(lambda: deliver(data))
 
-        sub = self.session.declare_subscriber(busmod.key(self.ns, key_suffix), on_sample)
+        sub = self.session.declare_subscriber(busmod.key(self.ns, key_suffix), _direct(on_sample))
         self._undeclare.append(sub)
 
     def subscribe_raw(self, key_expr: str, handler: Callable[[str, bytes], None]) -> None:
@@ -141,7 +134,7 @@ class Node:
             data = busmod.payload_bytes(sample)
             self._enqueue(lambda: handler(k, data))
 
-        self._undeclare.append(self.session.declare_subscriber(busmod.key(self.ns, key_expr), on_sample))
+        self._undeclare.append(self.session.declare_subscriber(busmod.key(self.ns, key_expr), _direct(on_sample)))
 
     def reject(self, kind: str, src: str, reason: str) -> None:
         """Count a rejected message; log the first of each source and kind."""
@@ -151,20 +144,18 @@ class Node:
         self.rejected[k] += 1
 
     def _enqueue(self, fn: Callable[[], None]) -> None:
-        # One thread per subscription appends; a race past the bound overshoots it by at most
-        # one item per thread, which a bound against floods can afford.
-        if len(self._events) >= QUEUE_DEPTH:
-            with self._lock:
+        with self._pending_lock:
+            if self._pending >= QUEUE_DEPTH:
                 self.dropped += 1
-            return
-        self.post(fn)
+                return
+            self._pending += 1
+        self._events.put(fn)
 
     def post(self, fn: Callable[[], None]) -> None:
         """Run `fn` on the loop thread (thread-safe; from drivers' threads); never dropped."""
-        self._events.append(fn)
-        with self._lock:
-            if not self._closed:
-                os.eventfd_write(self._wake, 1)
+        with self._pending_lock:
+            self._pending += 1
+        self._events.put(fn)
 
     # --- liveliness, queryables, queries ---
 
@@ -250,20 +241,16 @@ class Node:
                     t.due = max(t.due + t.period, now)
                     heapq.heappush(self._timers, t)
                 t.fn()
-            if self._events:
-                fn = self._events.popleft()
-                fn()
-                continue
-            # Reset the wake-up only when the queue looks empty, so that a busy loop makes no
-            # system call per event; what arrived meanwhile is seen before sleeping.
-            with contextlib.suppress(BlockingIOError):
-                os.eventfd_read(self._wake)
-            if self._events:
-                continue
             wait = 0.05
             if self._timers:
                 wait = min(wait, max(0.0, self._timers[0].due - time.monotonic()))
-            self._poll.poll(wait * 1000)
+            try:
+                fn = self._events.get(timeout=wait)
+            except queue.Empty:
+                continue
+            with self._pending_lock:
+                self._pending -= 1
+            fn()
 
     def stop(self) -> None:
         """Make `run()` return (safe from any thread and from signal handlers)."""
@@ -274,8 +261,6 @@ class Node:
         return self._stop.is_set()
 
     def close(self) -> None:
-        """Undeclare everything and close the session. A process must close its node to exit:
-        zenoh-python's callback threads end with their subscriptions."""
         if self._closed:
             return
         self._closed = True
@@ -287,8 +272,12 @@ class Node:
         for p in self._publishers.values():
             p.undeclare()
         self.session.close()
-        with self._lock:
-            os.close(self._wake)
+
+
+def _direct(fn: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback[zenoh.Sample]:
+    """Run `fn` on zenoh's receiving thread. Ours only copy the payload onto the loop's
+    queue (never blocking), which saves the extra Python thread hop of zenoh's default."""
+    return zenoh.handlers.Callback(fn, indirect=False)
 
 
 def _source_of(data: bytes) -> str:
