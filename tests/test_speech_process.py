@@ -80,8 +80,9 @@ def test_wav_driver_recognises_the_real_recordings(system: System) -> None:
     assert expressions.get(lambda e: e.text == "right", timeout=30).refs == (Ref("right", ROBOT_REF),)
     assert expressions.get(lambda e: e.text == "no", timeout=15).affirm is False
     assert expressions.get(lambda e: e.text == "yes", timeout=15).affirm is True
-    forever = utterances.get(lambda u: "forever" in u.text, timeout=15)
-    # The utterance is published, its expression is not: it is outside the vocabulary.
+    # "feels like these days go on forever" (3.4 s, the only clip longer than 2 s) is published
+    # as an utterance, its expression is not: it is outside the vocabulary.
+    forever = utterances.get(lambda u: u.end - u.start > 2.0, timeout=15)
     assert not [e for e in expressions.messages() if e.text == forever.text]
     assert system.stats("speech")["rejected"] >= 1
 

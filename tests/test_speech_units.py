@@ -1,5 +1,5 @@
-"""Pieces of the speech process without a bus: transcripts, the language model, the garbage
-class, the listener's publishing rules (own voice, rejected speech) and the robot's voice."""
+"""Pieces of the speech process without a bus: transcripts, the language model, the
+listener's publishing rules (own voice, rejected speech) and the robot's voice."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ import pytest
 
 from drivers.speech import Heard, SimSpeechConfig, TextSpeechConfig
 from drivers.speech.lm import arpa, training_sentences
-from drivers.speech.recognizer import _distinct_garbage, _edit_distance
 from drivers.speech.text import read_transcript
 from processes.speech.main import Listener, SpeechOptions
 from runtime.messages import ROBOT_REF, Expression, Ref, Utterance
@@ -76,18 +75,9 @@ def test_language_model_is_a_proper_distribution() -> None:
 
 
 def test_training_sentences_use_synonyms_and_contractions() -> None:
-    sents = training_sentences(["cup", "spoon"], {"mug": "cup"}, ["hello", "music"], n=2000, seed=1)
+    sents = training_sentences(["cup", "spoon"], {"mug": "cup"}, n=2000, seed=1)
     words = {w for s in sents for w in s}
-    assert {"mug", "cup", "spoon", "hello", "that's"} <= words
-    garbage_only = [s for s in sents if set(s) <= {"hello", "music"}]
-    assert 0.05 < len(garbage_only) / len(sents) < 0.2  # garbage_share 0.1
-
-
-def test_garbage_class_leaves_out_words_that_sound_like_the_vocabulary() -> None:
-    prons = {"right": ["R AY T"], "fork": ["F AO R K"], "light": ["L AY T"], "four": ["F AO R"],
-             "morning": ["M AO R N IH NG"]}
-    assert _edit_distance(["R", "AY", "T"], ["L", "AY", "T"]) == 1
-    assert _distinct_garbage(prons, {"right", "fork"}) == ["morning"]
+    assert {"mug", "cup", "spoon", "that's"} <= words
 
 
 class FakeNode:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from drivers.speech import Heard, SceneInfo, WavSpeechConfig, make_speech
-from drivers.speech.recognizer import RATE, Recognizer, RecognizerConfig, read_wav
+from drivers.speech.recognizer import RATE, Hearing, Recognizer, RecognizerConfig, Stream, read_wav
 from processes.speech.parser import parse
 from runtime.config import TableConfig
 from runtime.messages import ROBOT_REF, Ref
@@ -68,7 +68,6 @@ def recognizer_cache(r: Recognizer) -> Path:
 def test_unrelated_sentence_is_rejected_as_out_of_vocabulary(recognizer: Recognizer) -> None:
     (h,) = recognizer.utterances(read_wav(AUDIO / "ps_forever_input_2_16k.wav"))
     assert not h.accepted and "out of vocabulary" in h.rejected
-    assert "forever" in h.text  # the garbage class heard it for what it was
 
 
 def test_long_audio_is_split_into_utterances(recognizer: Recognizer) -> None:
@@ -88,6 +87,43 @@ def test_long_audio_is_split_into_utterances(recognizer: Recognizer) -> None:
     ], [h.text for h in heard]
     starts = [h.start for h in heard]
     assert starts == sorted(starts) and heard[-1].start > 7.0  # "no" starts at 8.4 s
+
+
+class RecordingRecognizer:
+    """Stands in for the recogniser behind a `Stream`: keeps the audio of each utterance."""
+
+    config = RecognizerConfig()
+
+    def __init__(self) -> None:
+        self.fed: list[bytes] = []
+
+    def begin(self) -> None:
+        self.fed.append(b"")
+
+    def feed(self, pcm: bytes) -> None:
+        self.fed[-1] += pcm
+
+    def finish(self, start: float, end: float) -> Hearing:
+        return Hearing("heard", 1.0, start, end)
+
+
+def test_an_utterance_right_after_another_keeps_its_start() -> None:
+    """"yes" then "no" 0.2 s later: the endpointer closes "yes" only after its window of
+    silence, when "no" may have begun; the pre-roll of "no" reaches back to where the speech
+    of "yes" ended, so "no" is decoded from its first sound."""
+    rng = np.random.default_rng(1)
+    parts = [read_wav(AUDIO / "tflm_yes_1000ms.wav").astype(np.float64), rng.normal(0, 10, RATE // 5),
+             read_wav(AUDIO / "tflm_no_1000ms.wav").astype(np.float64)]
+    pcm = np.clip(np.concatenate(parts), -32768, 32767).astype("<i2")
+    recognizer = RecordingRecognizer()
+    stream = Stream(recognizer)  # type: ignore[arg-type]
+    n = stream.frame_samples
+    heard = [h for i in range(0, len(pcm) - n + 1, n) if (h := stream.push(pcm[i : i + n].tobytes()))]
+    heard += [h for h in [stream.close(pcm[len(pcm) // n * n :].tobytes())] if h]
+    assert len(heard) == 2
+    first, second = heard
+    assert second.start == first.end
+    assert len(recognizer.fed[1]) / (2 * RATE) == pytest.approx(len(pcm) / RATE - second.start, abs=0.04)
 
 
 @pytest.mark.skipif(shutil.which("sox") is None, reason="needs sox (apt-get install -y sox)")
@@ -137,8 +173,8 @@ def test_wav_driver_config_errors_name_the_field() -> None:
         WavSpeechConfig()
     with pytest.raises(ValueError, match="^vad_mode: "):
         WavSpeechConfig(path="x.wav", vad_mode=7)
-    with pytest.raises(ValueError, match="^max_garbage: "):
-        WavSpeechConfig(path="x.wav", max_garbage=1.5)
+    with pytest.raises(ValueError, match="^oov_margin: "):
+        WavSpeechConfig(path="x.wav", oov_margin=0.0)
     scene = SceneInfo(objects={}, table=TableConfig())
     with pytest.raises(ValueError, match="^path: .*not found"):
         make_speech(WavSpeechConfig(path="/nonexistent/clips"), scene)

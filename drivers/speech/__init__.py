@@ -52,16 +52,16 @@ class PersonDriven(Protocol):
     def on_action(self, action: Action) -> None: ...
 
 
-def _check_recognition(vad_mode: int, vad_window: float, garbage_share: float,
-                       max_garbage: float, min_confidence: float) -> None:
+def _check_recognition(vad_mode: int, vad_window: float, oov_margin: float,
+                       min_confidence: float) -> None:
     if vad_mode not in VAD_MODES:
         raise ValueError(f"vad_mode: must be one of 0 (loose) .. 3 (strict); got {vad_mode}")
     if not 0.05 <= vad_window <= 2.0:
         raise ValueError(f"vad_window: must be within 0.05 .. 2.0 s; got {vad_window}")
-    for name, v in (("garbage_share", garbage_share), ("max_garbage", max_garbage),
-                    ("min_confidence", min_confidence)):
-        if not 0.0 <= v <= 1.0:
-            raise ValueError(f"{name}: must be within 0 .. 1; got {v}")
+    if not oov_margin > 0:
+        raise ValueError(f"oov_margin: must be positive; got {oov_margin}")
+    if not 0.0 <= min_confidence <= 1.0:
+        raise ValueError(f"min_confidence: must be within 0 .. 1; got {min_confidence}")
 
 
 @dataclass(frozen=True)
@@ -90,9 +90,7 @@ class WavSpeechConfig:
     realtime: bool = True
     gap: float = 1.0  # s of silence between clips of a folder
     loop: bool = False
-    garbage: bool = True  # a garbage class of common words absorbs out-of-vocabulary speech
-    garbage_share: float = 0.1  # of the language model's training sentences
-    max_garbage: float = 0.1  # reject an utterance with more of its words from the garbage class
+    oov_margin: float = 18.0  # reject an utterance scoring this much per frame below free phones
     min_confidence: float = 0.0  # reject below this posterior (measured: a poor test)
     vad_mode: int = 2  # 0 (loose) .. 3 (strict)
     vad_window: float = 0.3  # s of speech / silence that switch the endpointer
@@ -102,8 +100,7 @@ class WavSpeechConfig:
             raise ValueError('path: the wav driver needs a WAV file or folder: path = "clips/"')
         if self.gap < 0:
             raise ValueError(f"gap: must be >= 0; got {self.gap}")
-        _check_recognition(self.vad_mode, self.vad_window, self.garbage_share, self.max_garbage,
-                           self.min_confidence)
+        _check_recognition(self.vad_mode, self.vad_window, self.oov_margin, self.min_confidence)
 
 
 @dataclass(frozen=True)
@@ -117,9 +114,7 @@ class SimSpeechConfig:
     voice_name: str = "en-us"  # espeak-ng voice of the person
     voice_speed: int = 165  # words per minute
     snr_db: float = 30.0
-    garbage: bool = True
-    garbage_share: float = 0.1
-    max_garbage: float = 0.1
+    oov_margin: float = 18.0
     min_confidence: float = 0.0
     vad_mode: int = 2
     vad_window: float = 0.3
@@ -131,8 +126,7 @@ class SimSpeechConfig:
             raise ValueError(
                 f"voice_speed: must be within 80 .. 450 words a minute; got {self.voice_speed}"
             )
-        _check_recognition(self.vad_mode, self.vad_window, self.garbage_share, self.max_garbage,
-                           self.min_confidence)
+        _check_recognition(self.vad_mode, self.vad_window, self.oov_margin, self.min_confidence)
 
 
 @dataclass(frozen=True)
@@ -148,8 +142,7 @@ class SceneInfo:
 def recognizer_config(c: WavSpeechConfig | SimSpeechConfig) -> Any:
     from drivers.speech.recognizer import RecognizerConfig
 
-    return RecognizerConfig(garbage=c.garbage, garbage_share=c.garbage_share,
-                            max_garbage=c.max_garbage, min_confidence=c.min_confidence,
+    return RecognizerConfig(oov_margin=c.oov_margin, min_confidence=c.min_confidence,
                             vad_mode=c.vad_mode, vad_window=c.vad_window)
 
 

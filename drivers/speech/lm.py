@@ -1,6 +1,5 @@
 """The recogniser's language model: a small n-gram model over the parser's words and the
-scene's object names, trained on sentences from `processes.speech.phrases`, plus a garbage
-class of common English words that absorbs speech outside the vocabulary.
+scene's object names, trained on sentences from `processes.speech.phrases`.
 
 Pure (no pocketsphinx): writes ARPA text that pocketsphinx loads. Absolute discounting
 with back-off (Ney et al.), which a few thousand generated sentences are plenty for.
@@ -18,34 +17,6 @@ from processes.speech.phrases import JOINERS, NO, OBJECT_TEMPLATES, ROBOT_TEMPLA
 from runtime.messages import ROBOT_REF, Ref
 
 BOS, EOS = "<s>", "</s>"
-
-# Common English words outside the parser's vocabulary: out-of-vocabulary speech is
-# recognised as these and then ignored by the parser, instead of being forced into
-# the nearest command ("feels like these days go on forever" must not become "yes").
-GARBAGE_WORDS = tuple(
-    str.split(
-    """
-    about after again air all also always am another any anything are ask away baby bad
-    be because been before being best better big black blue book both boy bring brother
-    but buy call came can car care change child children city come could country cut day
-    days did different do does dog done door down dream each early earth eat end enough
-    even ever every eye face fact family far father feel feels few find fine fire first
-    food for forever found four friend fun game gave get girl give glass going gone got
-    green had hand happy hard has have he head hear heart hello help her high him his
-    hold home hope hot house how idea if important keep kind knew know land last late
-    later life light like line live long look lost lot love made make man many may me
-    mean men might mind money morning mother much music must name need never new news
-    next night nothing number off old once one only open or other our out own paper
-    party people picture play point power problem question read real red room run said
-    same saw say school see seem seen she should show small sound start still stop story
-    street sun sure table take talk tell than thank thanks them these they thing things
-    think those thought three through time today together told tomorrow too took tree
-    true turn two under until up us use want was watch water way we week well went were
-    what when where which while white who why will with woman word words work world
-    would write year years yesterday you young
-    """
-    )
-)
 
 
 def spoken_words(text: str) -> list[str]:
@@ -68,13 +39,11 @@ def _ngrams(words: Sequence[str], n: int) -> Iterable[tuple[str, ...]]:
 def training_sentences(
     objects: Sequence[str],
     synonyms: Mapping[str, str] | None,
-    garbage: Sequence[str],
     n: int = 4000,
-    garbage_share: float = 0.1,
     seed: int = 0,
 ) -> list[list[str]]:
-    """Tokenised training sentences: generated commands (some with a stray garbage word, as
-    people pad their speech) and, for `garbage_share` of them, runs of garbage words."""
+    """Tokenised training sentences: generated answers and references over the scene's
+    objects, synonyms spoken as themselves."""
     rng = random.Random(seed)
     names = list(objects) + [s for s, target in (synonyms or {}).items() if target != ROBOT_REF]
     canonical = {s: t for s, t in (synonyms or {}).items()}
@@ -83,9 +52,6 @@ def training_sentences(
     ]
     out: list[list[str]] = []
     while len(out) < n:
-        if garbage and rng.random() < garbage_share:
-            out.append([rng.choice(garbage) for _ in range(rng.randint(1, 8))])
-            continue
         answer = rng.choice([True, False, None])
         k = rng.choice([0, 1, 1, 1, 2, 2, 3]) if answer is not None else rng.choice([1, 1, 2, 3])
         refs = list(dict.fromkeys(rng.sample(pool, k)))
@@ -96,10 +62,7 @@ def training_sentences(
         for spoken, target in canonical.items():
             if target in text and rng.random() < 0.5:
                 text = text.replace(target, spoken)
-        words = spoken_words(text)
-        if garbage and rng.random() < 0.1:
-            words.insert(rng.randrange(len(words) + 1), rng.choice(garbage))
-        out.append(words)
+        out.append(spoken_words(text))
     return out
 
 

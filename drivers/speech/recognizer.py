@@ -1,9 +1,11 @@
 """Offline speech recognition with pocketsphinx and its bundled US English model.
 
-The vocabulary is the parser's words plus the scene's object names (and a garbage class,
-see `lm.py`); the language model is built from generated sentences at start-up and cached
-in the run folder. Audio is 16 kHz mono 16-bit; anything else is converted first.
-Long audio is split into utterances with pocketsphinx's voice-activity endpointer.
+The vocabulary is the parser's words plus the scene's object names; the language model is
+built from generated sentences at start-up and cached in the run folder. Speech outside the
+vocabulary is told apart by a second decoder that hears free phone sequences: when the
+best sentence of the vocabulary scores far below them, the utterance is rejected. Audio is
+16 kHz mono 16-bit; anything else is converted first. Long audio is split into utterances
+with pocketsphinx's voice-activity endpointer.
 
 Utterances are decoded while they are being heard (the decoder is fed frame by frame),
 so at the end of speech only the final search remains: that keeps latency low.
@@ -24,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pocketsphinx
 
-from drivers.speech.lm import GARBAGE_WORDS, arpa, template_words, training_sentences
+from drivers.speech.lm import arpa, template_words, training_sentences
 from processes.speech.parser import tokens, words_of
 
 RATE = 16000
@@ -34,27 +36,28 @@ log = logging.getLogger("placemate.speech.recognizer")
 
 @dataclass(frozen=True)
 class RecognizerConfig:
-    """How the recogniser hears. `garbage` adds the garbage class, `garbage_share` of the
-    language model's training sentences; an utterance with more than `max_garbage` of its
-    words from the garbage class is rejected as out of vocabulary, as is one whose
-    posterior is below `min_confidence` (measured: a poor test, so 0 by default)."""
+    """How the recogniser hears. An utterance is rejected as out of vocabulary when its best
+    sentence scores more than `oov_margin` per 10 ms frame (in pocketsphinx's log units)
+    below the best free phone sequence, or when its posterior is below `min_confidence`
+    (measured: a poor test, so 0 by default)."""
 
-    garbage: bool = True
-    garbage_share: float = 0.1
-    max_garbage: float = 0.1
+    oov_margin: float = 18.0
     min_confidence: float = 0.0
     vad_mode: int = 2  # pocketsphinx Vad aggressiveness 0..3
     vad_window: float = 0.3  # seconds of (non-)speech to switch state
     vad_ratio: float = 0.9  # share of the window that must agree
     beam: float = 1e-48
     lw: float = 6.5
+    topn: int = 8  # Gaussians per codebook scored per frame (pocketsphinx's default: 4)
+    phone_beam: float = 1e-20  # the phone decoder only scores: a narrower beam is enough
+    phone_lw: float = 2.0  # weight of the bundled phone trigram model
 
 
 @dataclass(frozen=True)
 class Hearing:
-    """One recognised utterance: text (words of the vocabulary and garbage words), its
-    posterior confidence, its span in seconds from the audio's start, and whether it
-    was accepted as speech in the vocabulary (`rejected` says why not)."""
+    """One recognised utterance: text (words of the vocabulary), its posterior confidence,
+    its span in seconds from the audio's start, and whether it was accepted as speech in
+    the vocabulary (`rejected` says why not)."""
 
     text: str
     confidence: float
@@ -111,31 +114,9 @@ def _pronunciations(words: set[str], dict_path: str) -> dict[str, list[str]]:
     return out
 
 
-def _edit_distance(a: Sequence[str], b: Sequence[str]) -> int:
-    row = list(range(len(b) + 1))
-    for i, x in enumerate(a, 1):
-        prev, row[0] = row[0], i
-        for j, y in enumerate(b, 1):
-            prev, row[j] = row[j], min(row[j] + 1, row[j - 1] + 1, prev + (x != y))
-    return row[-1]
-
-
-def _distinct_garbage(prons: Mapping[str, list[str]], vocabulary: set[str]) -> list[str]:
-    """Garbage words that do not sound like a vocabulary word: "light" would steal
-    "right", "four" "fork"; a word within one phone of a vocabulary word is left out."""
-    vocab_phones = [p.split() for w in vocabulary if w in prons for p in prons[w]]
-    out = []
-    for w in GARBAGE_WORDS:
-        if w in vocabulary or w not in prons:
-            continue
-        phones = [p.split() for p in prons[w]]
-        if all(_edit_distance(p, v) > 1 for p in phones for v in vocab_phones):
-            out.append(w)
-    return out
-
-
 class Recognizer:
-    """pocketsphinx with a scene-specific vocabulary and language model."""
+    """pocketsphinx with a scene-specific vocabulary and language model, and a free phone
+    decoder beside it that tells speech outside the vocabulary apart."""
 
     def __init__(self, objects: Sequence[str], synonyms: Mapping[str, str] | None,
                  config: RecognizerConfig, cache_dir: Path | None = None) -> None:
@@ -144,17 +125,15 @@ class Recognizer:
         hmm = os.path.join(model, "en-us", "en-us")
         cmudict = os.path.join(model, "en-us", "cmudict-en-us.dict")
         wanted = words_of(objects, synonyms) | template_words()
-        prons = _pronunciations(wanted | set(GARBAGE_WORDS), cmudict)
-        garbage = _distinct_garbage(prons, wanted) if config.garbage else []
-        prons = {w: p for w, p in prons.items() if w in wanted or w in garbage}
-        sents = training_sentences(list(objects), synonyms, garbage, garbage_share=config.garbage_share)
+        prons = _pronunciations(wanted, cmudict)
+        sents = training_sentences(list(objects), synonyms)
         sents = [[w for w in s if w in prons] for s in sents]
         named = {w for name in [*objects, *(synonyms or {})] for w in tokens(name) if w != ","}
         missing = sorted(w for w in named if w not in prons)
         if missing:
             log.warning("no pronunciation for %s in the bundled dictionary: the recogniser "
                         "cannot hear them (use a synonym it knows)", ", ".join(missing))
-        self.vocabulary = frozenset(w for w in wanted if w in prons)
+        self.vocabulary = frozenset(prons)
         entries = [f"{w} {p}" if i == 0 else f"{w}({i + 1}) {p}"
                    for w in sorted(prons) for i, p in enumerate(prons[w])]
         dict_text = "\n".join(entries) + "\n"
@@ -169,11 +148,14 @@ class Recognizer:
                 tmp = path.with_name(f".{path.name}.{os.getpid()}")
                 tmp.write_text(text)
                 os.replace(tmp, path)
-        self._decoder_args = dict(hmm=hmm, dict=str(dict_file), lm=str(lm_file), samprate=RATE,
-                                  beam=config.beam, lw=config.lw, loglevel="FATAL")
-        self.decoder = pocketsphinx.Decoder(**self._decoder_args)
-        self._batch: pocketsphinx.Decoder | None = None
-        self.garbage = frozenset(garbage)
+        self._words_args = dict(hmm=hmm, dict=str(dict_file), lm=str(lm_file), samprate=RATE,
+                                beam=config.beam, lw=config.lw, topn=config.topn, loglevel="FATAL")
+        self._phones_args = dict(hmm=hmm, allphone=os.path.join(model, "en-us", "en-us-phone.lm.bin"),
+                                 samprate=RATE, beam=config.phone_beam, pbeam=config.phone_beam,
+                                 lw=config.phone_lw, topn=config.topn, loglevel="FATAL")
+        self.decoder = pocketsphinx.Decoder(**self._words_args)
+        self.phones = pocketsphinx.Decoder(**self._phones_args)
+        self._batch: tuple[pocketsphinx.Decoder, pocketsphinx.Decoder] | None = None
         self.redecoded = 0
         self._audio: list[bytes] = []
         self._cmn_before = 0.0
@@ -184,14 +166,17 @@ class Recognizer:
         self._audio = []
         self._cmn_before = self._cmn0()
         self.decoder.start_utt()
+        self.phones.start_utt()
 
     def feed(self, pcm: bytes) -> None:
         self._audio.append(pcm)
         self.decoder.process_raw(pcm, full_utt=False)
+        self.phones.process_raw(pcm, full_utt=False)
 
-    def _batch_decoder(self) -> pocketsphinx.Decoder:
+    def _batch_decoders(self) -> tuple[pocketsphinx.Decoder, pocketsphinx.Decoder]:
         if self._batch is None:
-            self._batch = pocketsphinx.Decoder(**self._decoder_args)
+            self._batch = (pocketsphinx.Decoder(**self._words_args),
+                           pocketsphinx.Decoder(**self._phones_args))
         return self._batch
 
     def _cmn0(self) -> float:
@@ -200,33 +185,49 @@ class Recognizer:
     def finish(self, start: float = 0.0, end: float = 0.0) -> Hearing | None:
         """End the utterance; None when no word was heard.
 
-        The decoder normalises the channel with a running cepstral mean. When that mean
+        The decoders normalise the channel with a running cepstral mean. When that mean
         moved a lot during the utterance (the first one, or a new level or microphone), the
         utterance was decoded against the wrong mean: it is decoded once more with the new
         one (`CMN_SHIFT`; a loud 1 s "right" is missed without this)."""
         self.decoder.end_utt()
-        hyp = self.decoder.hyp()
+        self.phones.end_utt()
+        words, phones = self.decoder, self.phones
         if abs(self._cmn0() - self._cmn_before) > CMN_SHIFT:
-            # A decoder that only ever sees whole utterances normalises each by its own mean.
+            # Decoders that only ever see whole utterances normalise each by its own mean.
             self.redecoded += 1
-            batch = self._batch_decoder()
-            batch.start_utt()
-            batch.process_raw(b"".join(self._audio), full_utt=True)
-            batch.end_utt()
-            hyp = batch.hyp()
-            self.decoder.set_cmn(batch.get_cmn())
+            words, phones = self._batch_decoders()
+            audio = b"".join(self._audio)
+            for d in (words, phones):
+                d.start_utt()
+                d.process_raw(audio, full_utt=True)
+                d.end_utt()
+            self.decoder.set_cmn(words.get_cmn())
+            self.phones.set_cmn(phones.get_cmn())
         self._audio = []
-        words = hyp.hypstr.split() if hyp is not None else []
-        if not words:
+        hyp, free = words.hyp(), phones.hyp()
+        text = hyp.hypstr.split() if hyp is not None else []
+        if not text:
             return None
         confidence = float(min(1.0, max(0.0, hyp.prob)))
-        garbage = sum(w in self.garbage for w in words) / len(words)
         rejected = ""
-        if garbage > self.config.max_garbage:
-            rejected = f"out of vocabulary ({garbage:.0%} of the words are garbage)"
+        gap = self._below_phones(words, hyp, free)
+        if gap > self.config.oov_margin:
+            rejected = f"out of vocabulary ({gap:.0f} per frame below free phones)"
         elif confidence < self.config.min_confidence:
             rejected = f"confidence {confidence:.3f} below {self.config.min_confidence}"
-        return Hearing(" ".join(words), confidence, start, end, rejected)
+        return Hearing(" ".join(text), confidence, start, end, rejected)
+
+    @staticmethod
+    def _below_phones(words: pocketsphinx.Decoder, hyp: pocketsphinx.Hypothesis,
+                      free: pocketsphinx.Hypothesis | None) -> float:
+        """How much worse, per frame, the vocabulary's best sentence scores than the best
+        free phone sequence (both scores acoustic and language model, in log units): speech
+        in the vocabulary scores close to its phones, other speech far below them."""
+        if free is None or hyp.score <= 0.0 or free.score <= 0.0:
+            return 0.0  # nothing to compare (a score below the float range): accepted
+        logmath = words.logmath
+        gap = float(logmath.log(free.score) - logmath.log(hyp.score))
+        return gap / max(1, int(words.n_frames()))
 
     def decode(self, pcm: bytes) -> Hearing | None:
         """A whole utterance at once."""
@@ -260,10 +261,12 @@ class Stream:
 
     The endpointer only decides where utterances start and end; the decoder gets the raw
     audio from `PREROLL` seconds before the start (the endpointer's own output clips the
-    first and last sounds) until the end is detected.
+    first and last sounds) until the end is detected. The pre-roll reaches back past the
+    previous utterance's end (into the silence the endpointer waited for), never into its
+    speech: an utterance that starts right after another must not lose its first word.
     """
 
-    PREROLL = 0.6
+    PREROLL = 1.0
 
     def __init__(self, recognizer: Recognizer) -> None:
         c = recognizer.config
@@ -273,24 +276,25 @@ class Stream:
         )
         self.frame_samples = self.endpointer.frame_bytes // 2
         frames = int((c.vad_window + self.PREROLL) / self.endpointer.frame_length) + 1
-        self.history: deque[bytes] = deque(maxlen=frames)
+        self.history: deque[tuple[float, bytes]] = deque(maxlen=frames)  # (start s, frame)
         self.in_utterance = False
         self.start = 0.0
+        self.speech_end = 0.0  # where the previous utterance's speech ended
         self.seconds = 0.0  # audio seen so far
 
     def push(self, frame: bytes) -> Hearing | None:
         """One frame of exactly `frame_samples` samples; a Hearing when an utterance ended."""
+        self.history.append((self.seconds, frame))
         self.seconds += len(frame) / (2 * RATE)
-        self.history.append(frame)
         speech = self.endpointer.process(frame)
         rec = self.recognizer
         if not self.in_utterance:
             if speech is None:
                 return None
             self.in_utterance = True
-            self.start = max(0.0, self.endpointer.speech_start - self.PREROLL)
+            self.start = max(self.speech_end, self.endpointer.speech_start - self.PREROLL)
             rec.begin()
-            rec.feed(b"".join(self.history))
+            rec.feed(b"".join(f for t, f in self.history if t >= self.start - 1e-6))
         else:
             rec.feed(frame)
         if not self.endpointer.in_speech:
@@ -308,5 +312,6 @@ class Stream:
 
     def _finish(self, end: float) -> Hearing | None:
         self.in_utterance = False
-        self.history.clear()
-        return self.recognizer.finish(self.start, end if end > self.start else self.seconds)
+        end = end if end > self.start else self.seconds
+        self.speech_end = end
+        return self.recognizer.finish(self.start, end)

@@ -30,6 +30,10 @@ SENTENCES = 120
 UNRELATED = 20
 BASELINE_SENTENCES = 30
 MAX_UTTERANCE_S = 3.0
+# An utterance's span also holds the audio before its speech (the pre-roll, from the clip's
+# start here) and the endpointer's slack: 1.2 s, fixed so that the set of utterances measured
+# does not change with the recogniser's pre-roll.
+SPAN_ALLOWANCE_S = 1.2
 TARGET_P50_MS = 150.0
 TARGET_ACCURACY = 0.90
 
@@ -73,7 +77,7 @@ def run_ours(samples: list[Any], recognizer: Any) -> dict[str, Any]:
                 affirm = expr.affirm if expr.affirm is not None else affirm
                 refs.update(expr.refs)
             done = time.perf_counter() - t0
-            if h.end - h.start <= MAX_UTTERANCE_S + 2 * stream.PREROLL:
+            if h.end - h.start <= MAX_UTTERANCE_S + SPAN_ALLOWANCE_S:
                 latencies.append(done)
                 heard_at = min(len(pcm), i + n) / 16000.0
                 speech_to_expr.append(max(0.0, heard_at - speech_end) + done)
@@ -146,7 +150,7 @@ def bench() -> dict[str, Any]:
     with TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         recognizer = Recognizer(OBJECTS, {"box": "robot"}, RecognizerConfig(), Path(tmp))
-        print(f"vocabulary {len(recognizer.vocabulary)} words + {len(recognizer.garbage)} garbage; "
+        print(f"vocabulary {len(recognizer.vocabulary)} words; "
               f"language model built in {time.perf_counter() - t0:.2f} s")
         ours = run_ours(samples, recognizer)
     print(f"ours: latency p50 {ours['latency_p50_ms']:.1f} ms, p99 {ours['latency_p99_ms']:.1f} ms "
