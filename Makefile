@@ -19,14 +19,14 @@ demo: $(STAMP)
 	$(VENV)/bin/placemate demo
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check runtime processes drivers faces tests
-	$(VENV)/bin/mypy runtime processes
+	$(VENV)/bin/ruff check runtime processes drivers faces app tests
+	$(VENV)/bin/mypy placemate/runtime placemate/processes
 
 test: lint system-deps
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 test-fast: lint
-	$(PY) -m pytest -q -m "not slow" $(PYTEST_ARGS)
+	$(PY) -m pytest -q tests/unit $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	for b in bus planner tracking speech arm display pipeline; do \

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from faces.draw import DESIGN_SIZE, FaceParams, draw_face
+from placemate.faces.draw import DESIGN_SIZE, FaceParams, draw_face
 
 CONFUSION_DEGREES = 120
 MAX_DEGREE = CONFUSION_DEGREES - 1

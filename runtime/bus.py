@@ -16,89 +16,19 @@ from __future__ import annotations
 import json
 import logging
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import zenoh
 
-from runtime.certs import NAME_RE, OPERATOR_IDENTITY, ROUTER_IDENTITY, ca_path, cert_path, key_path
-from runtime.messages import BY_KEY
+from placemate.runtime.config import BusConfig
+from placemate.runtime.messages import BY_KEY
+from placemate.runtime.tls import NAME_RE, OPERATOR_IDENTITY, ROUTER_IDENTITY, ca_path, cert_path, key_path
 
-DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
-MODES = ("peer", "client", "router")
 PUT_MESSAGES = ["put", "delete"]
 OTHER_MESSAGES = ["declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token",
                   "liveliness_query", "declare_liveliness_subscriber"]
 log = logging.getLogger("placemate.bus")
-
-
-@dataclass(frozen=True)
-class BusConfig:
-    """How a process joins the bus. `router_listen` is where the supervisor's router listens.
-
-    `tls_dir`: the folder `placemate certs` wrote; a process presents `<name>.pem`.
-    `writers`: key (under the namespace) -> the only certificate names that may put on it.
-    """
-
-    mode: str = "peer"
-    connect: tuple[str, ...] = (DEFAULT_ROUTER,)
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
-    router_listen: tuple[str, ...] = (DEFAULT_ROUTER,)
-    multicast: bool = False
-    router_host: str = ""  # whose supervisor hosts the router ("" = any); see `placemate up --host`
-    # seconds a silent link is trusted before its peers count as gone (keep-alives every lease/4);
-    # zenoh's 10 s would let a cut link go unnoticed and deliver stale commands when it returns
-    lease: float = 10.0
-    tls: dict[str, str] = field(default_factory=dict)
-    tls_dir: str = ""
-    writers: dict[str, tuple[str, ...]] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"bus.mode must be one of {', '.join(MODES)}; got {self.mode!r}")
-        if not 0.1 <= self.lease <= 3600:
-            raise ValueError(f"bus.lease must be 0.1..3600 seconds; got {self.lease}")
-        if self.writers and not self.tls_dir:
-            raise ValueError("bus.writers needs bus.tls_dir: access control knows processes by their "
-                             "certificates (make them with `placemate certs DIR`)")
-        for k, names in self.writers.items():
-            if k not in BY_KEY:
-                raise ValueError(f"bus.writers: unknown key {k!r}; keys: {', '.join(BY_KEY)}")
-            if not names:
-                raise ValueError(f"bus.writers.{k!r}: name at least one process that may put on it")
-            for n in names:
-                if not NAME_RE.match(n):
-                    raise ValueError(f"bus.writers.{k!r}: {n!r} is not a process name (letters, digits, _ and -)")
-        if not self.tls_dir:
-            return
-        if self.mode == "peer":
-            raise ValueError('bus.mode must be "client" with bus.tls_dir: peers connect to each other directly, '
-                             "past the router and its access control, and only the router's certificate may "
-                             "accept connections")
-        for name in ("connect", "listen", "router_listen"):
-            for endpoint in getattr(self, name):
-                if not endpoint.startswith("tls/"):
-                    raise ValueError(f"bus.{name}: {endpoint!r} is not a tls/HOST:PORT endpoint, "
-                                     "which bus.tls_dir needs for every endpoint")
-        if self.mode == "client" and self.listen:
-            raise ValueError("bus.listen must be [] with bus.tls_dir: a listening client could be reached "
-                             "directly, past the router's access control")
-
-    def as_router(self) -> BusConfig:
-        """The config of the session that hosts the rendezvous point."""
-        return BusConfig(
-            mode="router",
-            connect=(),
-            listen=self.router_listen,
-            router_listen=self.router_listen,
-            multicast=self.multicast,
-            router_host=self.router_host,
-            lease=self.lease,
-            tls=self.tls,
-            tls_dir=self.tls_dir,
-            writers=self.writers,
-        )
 
 
 def tls_identity(bus: BusConfig, name: str) -> str:
@@ -207,10 +137,6 @@ def link_warnings(bus: BusConfig) -> list[str]:
 
 def open_session(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Session:
     return zenoh.open(zenoh_config(bus, name, ns))
-
-
-def namespace(robot: str) -> str:
-    return f"placemate/{robot}"
 
 
 def key(ns: str, suffix: str) -> str:

@@ -8,9 +8,9 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any, Generic, TypeVar
 
-from runtime.bus import BusConfig
-from runtime.messages import Header, Message
-from runtime.node import Node
+from placemate.runtime.config import BusConfig
+from placemate.runtime.messages import Header, Message
+from placemate.runtime.node import Node
 
 M = TypeVar("M")
 

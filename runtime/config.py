@@ -8,19 +8,103 @@ overrides any key before validation.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
+import importlib.metadata
 import math
 import tomllib
 import types
 import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
 
-from runtime.bus import BusConfig, namespace
+from placemate.runtime.messages import BY_KEY
+from placemate.runtime.tls import NAME_RE
 
 T = TypeVar("T")
+
+# Field metadata of a path a deploy file names (an input file, a certificate folder, a
+# cache): a relative one is relative to the deploy file's folder, as in ROS launch files,
+# so a deploy file and the files beside it work from any directory.
+DEPLOY_PATH = {"path": "deploy"}
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+MODES = ("peer", "client", "router")
+
+
+def namespace(robot: str) -> str:
+    return f"placemate/{robot}"
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How a process joins the bus. `router_listen` is where the supervisor's router listens.
+
+    `tls_dir`: the folder `placemate certs` wrote; a process presents `<name>.pem`.
+    `writers`: key (under the namespace) -> the only certificate names that may put on it.
+    """
+
+    mode: str = "peer"
+    connect: tuple[str, ...] = (DEFAULT_ROUTER,)
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    router_listen: tuple[str, ...] = (DEFAULT_ROUTER,)
+    multicast: bool = False
+    router_host: str = ""  # whose supervisor hosts the router ("" = any); see `placemate up --host`
+    # seconds a silent link is trusted before its peers count as gone (keep-alives every lease/4);
+    # zenoh's 10 s would let a cut link go unnoticed and deliver stale commands when it returns
+    lease: float = 10.0
+    tls: dict[str, str] = field(default_factory=dict)
+    tls_dir: str = field(default="", metadata=DEPLOY_PATH)
+    writers: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"bus.mode must be one of {', '.join(MODES)}; got {self.mode!r}")
+        if not 0.1 <= self.lease <= 3600:
+            raise ValueError(f"bus.lease must be 0.1..3600 seconds; got {self.lease}")
+        if self.writers and not self.tls_dir:
+            raise ValueError("bus.writers needs bus.tls_dir: access control knows processes by their "
+                             "certificates (make them with `placemate certs DIR`)")
+        for k, names in self.writers.items():
+            if k not in BY_KEY:
+                raise ValueError(f"bus.writers: unknown key {k!r}; keys: {', '.join(BY_KEY)}")
+            if not names:
+                raise ValueError(f"bus.writers.{k!r}: name at least one process that may put on it")
+            for n in names:
+                if not NAME_RE.match(n):
+                    raise ValueError(f"bus.writers.{k!r}: {n!r} is not a process name (letters, digits, _ and -)")
+        if not self.tls_dir:
+            return
+        if self.mode == "peer":
+            raise ValueError('bus.mode must be "client" with bus.tls_dir: peers connect to each other directly, '
+                             "past the router and its access control, and only the router's certificate may "
+                             "accept connections")
+        for name in ("connect", "listen", "router_listen"):
+            for endpoint in getattr(self, name):
+                if not endpoint.startswith("tls/"):
+                    raise ValueError(f"bus.{name}: {endpoint!r} is not a tls/HOST:PORT endpoint, "
+                                     "which bus.tls_dir needs for every endpoint")
+        if self.mode == "client" and self.listen:
+            raise ValueError("bus.listen must be [] with bus.tls_dir: a listening client could be reached "
+                             "directly, past the router's access control")
+
+    def as_router(self) -> BusConfig:
+        """The config of the session that hosts the rendezvous point."""
+        return BusConfig(
+            mode="router",
+            connect=(),
+            listen=self.router_listen,
+            router_listen=self.router_listen,
+            multicast=self.multicast,
+            router_host=self.router_host,
+            lease=self.lease,
+            tls=self.tls,
+            tls_dir=self.tls_dir,
+            writers=self.writers,
+        )
+
 
 
 class ConfigError(ValueError):
@@ -109,9 +193,25 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
     raise ConfigError(where, f"unsupported field type {tp!r}")
 
 
-def build(cls: type[T], table: Mapping[str, Any], where: str = "", *, ignore: Sequence[str] = ()) -> T:
+@dataclass(frozen=True)
+class PathBase:
+    """Where relative `DEPLOY_PATH` fields resolve: the deploy file's folder, or the
+    working directory for keys given on the command line (`--set KEY=...`)."""
+
+    folder: Path
+    from_command_line: frozenset[str] = frozenset()
+
+    def resolve(self, key: str, value: str) -> str:
+        if not value or Path(value).is_absolute():
+            return value
+        base = Path.cwd() if key in self.from_command_line else self.folder
+        return str(base / value)
+
+
+def build(cls: type[T], table: Mapping[str, Any], where: str = "", *, ignore: Sequence[str] = (),
+          paths: PathBase | None = None) -> T:
     """Build dataclass `cls` from `table`, validating names and types; `ignore` lists
-    keys that belong to someone else."""
+    keys that belong to someone else; `paths` resolves relative `DEPLOY_PATH` fields."""
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
     prefix = f"{where}." if where else ""
@@ -123,6 +223,8 @@ def build(cls: type[T], table: Mapping[str, Any], where: str = "", *, ignore: Se
     for name, f in fields.items():
         if name in table:
             kwargs[name] = _coerce(hints[name], table[name], f"{prefix}{name}")
+            if paths is not None and f.metadata == DEPLOY_PATH and isinstance(kwargs[name], str):
+                kwargs[name] = paths.resolve(f"{prefix}{name}", kwargs[name])
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(f"{prefix}{name}", "missing")
     try:
@@ -217,6 +319,7 @@ class ProcessConfig:
     """One `[processes.<name>]` table, split into what it configures."""
 
     name: str
+    module: str  # where its ProcessSpec lives
     enabled: bool
     restart: RestartPolicy
     options: Any
@@ -242,30 +345,45 @@ class Deploy:
 
 # --- processes: each names its options and drivers (see runtime.process.ProcessSpec) ---
 
-PROCESS_MODULES = {
-    "tracking": "processes.tracking.main",
-    "speech": "processes.speech.main",
-    "planner": "processes.planner.main",
-    "arm": "processes.arm.main",
-    "face": "processes.face.main",
-    "testnode": "processes.testnode.main",
-}
+PROCESS_GROUP = "placemate.processes"
 
 
-def process_spec(name: str) -> Any:
-    """The ProcessSpec of a process kind (imports only its light main module)."""
-    if name not in PROCESS_MODULES:
-        raise ConfigError(f"processes.{name}", f"unknown process; known: {', '.join(PROCESS_MODULES)}")
-    return importlib.import_module(PROCESS_MODULES[name]).SPEC
+@functools.cache
+def installed_processes() -> dict[str, str]:
+    """Process kinds by name -> the module holding their `SPEC`: the `placemate.processes`
+    entry points of placemate and of any package that adds processes of its own."""
+    return {ep.name: ep.module for ep in importlib.metadata.entry_points(group=PROCESS_GROUP)}
 
 
-def _process(name: str, table: Mapping[str, Any], where: str) -> ProcessConfig:
+def process_module(kind: str, where: str) -> str:
+    modules = installed_processes()
+    if kind not in modules:
+        raise ConfigError(where, f"unknown process; known: {', '.join(sorted(modules))} "
+                                 "(or name a module with `module = \"package.module\"`)")
+    return modules[kind]
+
+
+def process_spec(module: str, where: str = "") -> Any:
+    """The ProcessSpec of a process module (imports only its light main module)."""
+    try:
+        spec = importlib.import_module(module).SPEC
+    except ModuleNotFoundError as e:
+        raise ConfigError(where, f"cannot import process module {module!r}: {e}") from None
+    except AttributeError:
+        raise ConfigError(where, f"module {module!r} has no SPEC (a placemate.runtime.process.ProcessSpec)") from None
+    return spec
+
+
+def _process(name: str, table: Mapping[str, Any], where: str, paths: PathBase | None) -> ProcessConfig:
     kind = table.get("kind", name)
     if not isinstance(kind, str):
         raise ConfigError(f"{where}.kind", f"expected a process kind name, got {kind!r}")
-    spec = process_spec(kind) if kind in PROCESS_MODULES else None
-    if spec is None:
-        raise ConfigError(f"{where}", f"unknown process; known: {', '.join(PROCESS_MODULES)}")
+    module = table.get("module")
+    if module is None:
+        module = process_module(kind, where)
+    elif not isinstance(module, str) or not module:
+        raise ConfigError(f"{where}.module", f"expected a module path such as 'mypkg.myprocess', got {module!r}")
+    spec = process_spec(module, f"{where}.module" if "module" in table else where)
     restart = build(RestartPolicy, {k: v for k, v in table.items() if k in RESTART_KEYS}, where)
     driver_name = table.get("driver")
     driver_cls = None
@@ -281,7 +399,7 @@ def _process(name: str, table: Mapping[str, Any], where: str) -> ProcessConfig:
         raise ConfigError(f"{where}.driver", f"the {kind} process has no drivers")
     option_keys = [f.name for f in dataclasses.fields(spec.options)]
     driver_keys = [f.name for f in dataclasses.fields(driver_cls)] if driver_cls else []
-    own = ("driver", "enabled", "kind", "host", *RESTART_KEYS)
+    own = ("driver", "enabled", "kind", "module", "host", *RESTART_KEYS)
     clash = set(own) & {*option_keys, *driver_keys}
     if clash:  # a programming error in a process or driver, caught before it misroutes a key
         raise ConfigError(where, f"{kind}'s options or driver {driver_name!r} reuse the process keys "
@@ -290,19 +408,21 @@ def _process(name: str, table: Mapping[str, Any], where: str) -> ProcessConfig:
         if k not in own and k not in option_keys and k not in driver_keys:
             allowed = ", ".join(sorted({*own, *option_keys, *driver_keys}))
             raise ConfigError(f"{where}.{k}", f"unknown key; allowed here: {allowed}")
-    options = build(spec.options, {k: v for k, v in table.items() if k in option_keys}, where)
+    options = build(spec.options, {k: v for k, v in table.items() if k in option_keys}, where, paths=paths)
     driver_config = (
-        build(driver_cls, {k: v for k, v in table.items() if k in driver_keys}, where) if driver_cls else None
+        build(driver_cls, {k: v for k, v in table.items() if k in driver_keys}, where, paths=paths)
+        if driver_cls else None
     )
     enabled = _coerce(bool, table.get("enabled", True), f"{where}.enabled")
     host = _coerce(str, table.get("host", ""), f"{where}.host")
-    return ProcessConfig(name, enabled, restart, options, driver_name, driver_config, host)
+    return ProcessConfig(name, module, enabled, restart, options, driver_name, driver_config, host)
 
 
 SECTIONS = ("bus", "robot", "table", "scene", "processes")
 
 
-def parse_deploy(raw: Mapping[str, Any], source: str = "") -> Deploy:
+def parse_deploy(raw: Mapping[str, Any], source: str = "", paths: PathBase | None = None) -> Deploy:
+    """Validate a deploy file's tables; with `paths`, relative paths in it are resolved."""
     for k in raw:
         if k not in SECTIONS:
             raise ConfigError(k, f"unknown section; allowed: {', '.join(SECTIONS)}")
@@ -313,9 +433,9 @@ def parse_deploy(raw: Mapping[str, Any], source: str = "") -> Deploy:
     for name, table in procs_raw.items():
         if not isinstance(table, dict):
             raise ConfigError(f"processes.{name}", "expected a table")
-        procs[name] = _process(name, table, f"processes.{name}")
+        procs[name] = _process(name, table, f"processes.{name}", paths)
     return Deploy(
-        bus=build(BusConfig, raw.get("bus", {}), "bus"),
+        bus=build(BusConfig, raw.get("bus", {}), "bus", paths=paths),
         robot=build(RobotConfig, raw.get("robot", {}), "robot"),
         table=build(TableConfig, raw.get("table", {}), "table"),
         scene=build(SceneConfig, raw.get("scene", {}), "scene"),
@@ -349,16 +469,37 @@ def apply_sets(raw: dict[str, Any], sets: Sequence[str]) -> dict[str, Any]:
     return raw
 
 
-def load_raw(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError("", f"deploy file {p} not found")
+def bundled_deploys() -> dict[str, Path]:
+    """The deploy files shipped with placemate, by name (`sim`, `replay`, ...)."""
+    folder = resources.files("placemate") / "deploy"
+    return {p.name.removesuffix(".toml"): Path(str(p)) for p in folder.iterdir() if p.name.endswith(".toml")}
+
+
+def resolve_deploy(path_or_name: str | Path) -> Path:
+    """A deploy file by path, else by the name of a bundled one (`sim` is deploy/sim.toml)."""
+    p = Path(path_or_name)
+    if p.is_file():
+        return p.resolve()
+    bundled = bundled_deploys()
+    name = str(path_or_name).removesuffix(".toml").removeprefix("deploy/")
+    if name in bundled:
+        return bundled[name]
+    raise ConfigError("", f"deploy file {p} not found, and no bundled deploy file has that name "
+                          f"(bundled: {', '.join(sorted(bundled))})")
+
+
+def load_raw(path: Path) -> dict[str, Any]:
     try:
-        return tomllib.loads(p.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError("", f"{p} is not valid TOML: {e}") from None
+        raise ConfigError("", f"{path} is not valid TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError("", f"cannot read deploy file {path}: {e.strerror}") from None
 
 
-def load_deploy(path: str | Path, sets: Sequence[str] = ()) -> Deploy:
+def load_deploy(path_or_name: str | Path, sets: Sequence[str] = ()) -> Deploy:
+    """Load, override and validate a deploy file; `Deploy.source` is its absolute path."""
+    path = resolve_deploy(path_or_name)
     raw = apply_sets(load_raw(path), sets)
-    return parse_deploy(raw, str(path))
+    given = frozenset(s.split("=", 1)[0].strip() for s in sets)
+    return parse_deploy(raw, str(path), PathBase(path.parent, given))

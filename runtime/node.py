@@ -22,8 +22,9 @@ from typing import Any, TypeVar
 import msgpack
 import zenoh
 
-from runtime import bus as busmod
-from runtime.messages import Header, Message, MessageError, decode, encode
+from placemate.runtime import bus as busmod
+from placemate.runtime.config import BusConfig
+from placemate.runtime.messages import Header, Message, MessageError, decode, encode
 
 M = TypeVar("M")
 Handler = Callable[[M, Header], None]
@@ -46,7 +47,7 @@ class _Timer:
 class Node:
     """Typed publish/subscribe under a namespace, liveliness, timers, one loop thread."""
 
-    def __init__(self, name: str, ns: str, bus: busmod.BusConfig) -> None:
+    def __init__(self, name: str, ns: str, bus: BusConfig) -> None:
         self.name = name
         self.ns = ns
         self.session = busmod.open_session(bus, name, ns)

@@ -1,6 +1,7 @@
 """The common main loop of every placemate process.
 
-`placemate run NAME --deploy FILE` loads the deploy file, opens the node, lets the
+`python -m placemate.runtime.process NAME --deploy FILE` (what the supervisor starts,
+also `placemate run`) loads the deploy file, opens the node, lets the
 process wire itself (`ProcessSpec.start`), declares liveliness once ready, and runs
 the loop until SIGTERM/SIGINT. A fatal error is logged with its reason and exits 1;
 a configuration error exits 2. A child of the supervisor exits by itself when the
@@ -9,6 +10,7 @@ supervisor dies, so no process is ever orphaned.
 
 from __future__ import annotations
 
+import argparse
 import ctypes
 import logging
 import os
@@ -21,8 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from runtime.config import ConfigError, Deploy, ProcessConfig, load_deploy, process_spec
-from runtime.node import Node
+from placemate.runtime.config import ConfigError, Deploy, ProcessConfig, load_deploy, process_spec
+from placemate.runtime.node import Node
 
 LOG_FORMAT = "%(asctime)s.%(msecs)03d %(procname)s %(levelname)s %(message)s"
 LOG_DATE = "%H:%M:%S"
@@ -108,7 +110,7 @@ def run(name: str, deploy_path: str, sets: Sequence[str] = (), run_dir: str = ""
         if name not in deploy.processes:
             raise ConfigError(f"processes.{name}", f"not in {deploy_path}; has: {', '.join(deploy.processes)}")
         config = deploy.processes[name]
-        spec = process_spec(deploy.raw["processes"][name].get("kind", name))
+        spec = process_spec(config.module, f"processes.{name}")
     except ConfigError as e:
         log.error("bad configuration: %s", e)
         return EXIT_CONFIG
@@ -156,3 +158,20 @@ def run(name: str, deploy_path: str, sets: Sequence[str] = (), run_dir: str = ""
             code = code or EXIT_FATAL
         node.close()
     return code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m placemate.runtime.process",
+                                description="run one process of a deploy file (what the supervisor starts)")
+    p.add_argument("name", help="the process's name in the deploy file")
+    p.add_argument("--deploy", required=True, help="deploy file: a path or a bundled name such as 'sim'")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a deploy-file key, e.g. processes.arm.driver=file")
+    p.add_argument("--run-dir", default="", help="the run folder (logs, outputs)")
+    p.add_argument("--parent-pid", type=int, default=0, help=argparse.SUPPRESS)
+    a = p.parse_args(argv)
+    return run(a.name, a.deploy, a.set, a.run_dir, a.parent_pid)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -23,9 +23,9 @@ import msgpack
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from runtime.client import Client
-from runtime.config import load_deploy
-from runtime.messages import BY_KEY, MessageError, decode, to_plain
+from placemate.runtime.client import Client
+from placemate.runtime.config import load_deploy
+from placemate.runtime.messages import BY_KEY, MessageError, decode, to_plain
 
 PROFILE = "placemate"
 CHUNK_BYTES = 64 * 1024

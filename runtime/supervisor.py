@@ -25,10 +25,10 @@ from typing import IO, Any
 
 import msgpack
 
-from runtime.bus import STATUS_SUFFIX, alive_key, link_warnings
-from runtime.config import ConfigError, Deploy, ProcessConfig, load_deploy
-from runtime.node import Node
-from runtime.process import setup_logging
+from placemate.runtime.bus import STATUS_SUFFIX, alive_key, link_warnings
+from placemate.runtime.config import ConfigError, Deploy, ProcessConfig, load_deploy
+from placemate.runtime.node import Node
+from placemate.runtime.process import setup_logging
 
 log = logging.getLogger("placemate.supervisor")
 POLL_S = 0.05
@@ -80,7 +80,7 @@ class Supervisor:
     # --- children ---
 
     def _spawn(self, child: Child) -> None:
-        cmd = [sys.executable, "-m", "runtime.cli", "run", child.name, "--deploy", self.deploy_path,
+        cmd = [sys.executable, "-m", "placemate.runtime.process", child.name, "--deploy", self.deploy_path,
                "--run-dir", str(self.run_dir), "--parent-pid", str(os.getpid())]
         for s in self.sets:
             cmd += ["--set", s]

@@ -1,4 +1,9 @@
-"""Shared fixtures: `system` gives each test its own bus (port, namespace) and processes."""
+"""Shared fixtures and the test layers.
+
+`system` gives each test its own bus (port, namespace) and processes. A test's layer is its
+folder: `unit/` (pure logic, no bus), `integration/` (one process on a real bus) and `system/`
+(the whole robot); the folder sets the marker, so `-m unit` runs the fast layer alone.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,17 @@ from pathlib import Path
 
 import pytest
 
-from tests.harness import System
+from tests.support.harness import System
+
+LAYERS = ("unit", "integration", "system")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    root = Path(__file__).parent
+    for item in items:
+        layer = item.path.relative_to(root).parts[0]
+        if layer in LAYERS:
+            item.add_marker(getattr(pytest.mark, layer))
 
 
 @pytest.fixture

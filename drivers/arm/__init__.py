@@ -9,13 +9,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from drivers.arm.kinematics import ArmGeometry
-from drivers.arm.motion import DEFAULT_SPEED
-from runtime.config import SceneConfig, TableConfig
+from placemate.drivers.arm.kinematics import ArmGeometry
+from placemate.drivers.arm.motion import DEFAULT_SPEED
+from placemate.runtime.config import SceneConfig, TableConfig
 
 if TYPE_CHECKING:
-    from drivers.arm.clearance import Clearance
-    from drivers.arm.interface import Arm
+    from placemate.drivers.arm.clearance import Clearance
+    from placemate.drivers.arm.interface import Arm
 
 
 def _check_speed(time_scale: float, joint_speed: float) -> None:
@@ -59,11 +59,11 @@ def make_arm(config: ArmConfig, *, table: TableConfig, scene: SceneConfig,
              geometry: ArmGeometry, run_dir: Path, clearance: Clearance | None = None) -> Arm:
     """The driver the config names. `clearance` gives the pybullet driver fallback IK seeds."""
     if isinstance(config, PybulletArmConfig):
-        from drivers.arm.pybullet_arm import PybulletArm
+        from placemate.drivers.arm.pybullet_arm import PybulletArm
 
         return PybulletArm(config, table=table, scene=scene, geometry=geometry, clearance=clearance)
     if isinstance(config, FileArmConfig):
-        from drivers.arm.file_arm import FileArm
+        from placemate.drivers.arm.file_arm import FileArm
 
         path = Path(config.path)
         return FileArm(config, path if path.is_absolute() else run_dir / path, geometry=geometry)

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.arm.kinematics import ArmGeometry
-from runtime.config import SceneConfig, TableConfig
+from placemate.drivers.arm.kinematics import ArmGeometry
+from placemate.runtime.config import SceneConfig, TableConfig
 
 CACHE_ENV = "PLACEMATE_CACHE"
 # Bump when the model or the validity rule changes in a way the hash cannot see.
@@ -59,8 +59,8 @@ def cell_of(xy: tuple[float, float], size: tuple[float, float],
 
 def clearance_key(table: TableConfig, scene: SceneConfig, geometry: ArmGeometry) -> str:
     """A hash of the table, scene, arm model, IK settings and the map's rule."""
-    from drivers.arm import sim
-    from drivers.arm.urdf import baxter_urdf
+    from placemate.drivers.arm import sim
+    from placemate.drivers.arm.urdf import baxter_urdf
 
     spec = {
         "version": MAP_VERSION,
@@ -79,7 +79,7 @@ def clearance_key(table: TableConfig, scene: SceneConfig, geometry: ArmGeometry)
 def compute_clearance(table: TableConfig, scene: SceneConfig,
                       geometry: ArmGeometry | None = None) -> Clearance:
     """Compute the map in a fresh DIRECT pybullet world (no cache)."""
-    from drivers.arm.sim import BaxterSim
+    from placemate.drivers.arm.sim import BaxterSim
 
     g = geometry or ArmGeometry()
     world = BaxterSim(table, scene, g)
@@ -90,8 +90,8 @@ def compute_clearance(table: TableConfig, scene: SceneConfig,
 
 
 def _compute(world: object, table: TableConfig) -> Clearance:
-    from drivers.arm.kinematics import LOWER, UPPER
-    from drivers.arm.sim import BaxterSim
+    from placemate.drivers.arm.kinematics import LOWER, UPPER
+    from placemate.drivers.arm.sim import BaxterSim
 
     assert isinstance(world, BaxterSim)
     gx, gy = table.grid
@@ -124,7 +124,7 @@ def _compute(world: object, table: TableConfig) -> Clearance:
 
 
 def _touches(world: object, q: np.ndarray) -> bool:
-    from drivers.arm.sim import BaxterSim
+    from placemate.drivers.arm.sim import BaxterSim
 
     assert isinstance(world, BaxterSim)
     world.set_arm(q)

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from drivers.arm import FileArmConfig
-from drivers.arm.interface import Done, MotionResult
-from drivers.arm.kinematics import ArmGeometry
-from drivers.arm.motion import motion_time
+from placemate.drivers.arm import FileArmConfig
+from placemate.drivers.arm.interface import Done, MotionResult
+from placemate.drivers.arm.kinematics import ArmGeometry
+from placemate.drivers.arm.motion import motion_time
 
 DOWN_QUATERNION = (1.0, 0.0, 0.0, 0.0)
 

@@ -15,7 +15,7 @@ from collections.abc import Iterator, Sequence
 
 import numpy as np
 
-from drivers.arm.kinematics import VELOCITY, ArmGeometry
+from placemate.drivers.arm.kinematics import VELOCITY, ArmGeometry
 
 DEFAULT_SPEED = 0.3
 PEAK_FACTOR = 1.875

@@ -22,13 +22,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pybullet as pb
 
-from drivers.arm import PybulletArmConfig
-from drivers.arm.clearance import Clearance, cell_of, nearest_valid
-from drivers.arm.interface import Done, MotionResult
-from drivers.arm.kinematics import ArmGeometry
-from drivers.arm.motion import GRIPPER_S, joint_move_time, joint_waypoints
-from drivers.arm.sim import PHYSICS_DT, BaxterSim, IKResult
-from runtime.config import SceneConfig, TableConfig
+from placemate.drivers.arm import PybulletArmConfig
+from placemate.drivers.arm.clearance import Clearance, cell_of, nearest_valid
+from placemate.drivers.arm.interface import Done, MotionResult
+from placemate.drivers.arm.kinematics import ArmGeometry
+from placemate.drivers.arm.motion import GRIPPER_S, joint_move_time, joint_waypoints
+from placemate.drivers.arm.sim import PHYSICS_DT, BaxterSim, IKResult
+from placemate.runtime.config import SceneConfig, TableConfig
 
 CONTROL_DT = PHYSICS_DT
 START_TIMEOUT_S = 60.0

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 
-from drivers.arm.kinematics import LOWER, MIRROR, NEUTRAL, TUCKED, UPPER, ArmGeometry, joint_names
-from drivers.arm.urdf import baxter_urdf
-from runtime.config import SceneConfig, TableConfig
+from placemate.drivers.arm.kinematics import LOWER, MIRROR, NEUTRAL, TUCKED, UPPER, ArmGeometry, joint_names
+from placemate.drivers.arm.urdf import baxter_urdf
+from placemate.runtime.config import SceneConfig, TableConfig
 
 TABLE_THICKNESS = 0.04
 PHYSICS_DT = 1.0 / 240.0

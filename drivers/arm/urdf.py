@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from drivers.arm.kinematics import (
+from placemate.drivers.arm.kinematics import (
     ARM_CHAIN,
     GRIPPER_ENDPOINT,
     HAND_XYZ,

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
-from runtime.messages import Action, TrialControl
+from placemate.runtime.config import DEPLOY_PATH
+from placemate.runtime.messages import Action, TrialControl
 
 XYZ = tuple[float, float, float]
 FILE_FORMATS = ("auto", "jsonl", "csv", "ntu", "mcap")
@@ -75,7 +76,7 @@ class PersonDriven(Protocol):
 class FileKinectConfig:
     """Replay a skeleton recording with its own timing."""
 
-    path: str = ""
+    path: str = field(default="", metadata=DEPLOY_PATH)
     format: str = "auto"  # by the file's extension: .jsonl/.json, .csv, .skeleton, .mcap
     speed: float = 1.0  # replay speed factor
     loop: bool = False
@@ -126,11 +127,11 @@ def make_kinect(config: Any, **context: Any) -> KinectDriver:
     frame, for drivers that synthesise bodies at the table), `table` (TableConfig),
     `objects` ({name: xy}), `log` (a logger)."""
     if isinstance(config, FileKinectConfig):
-        from drivers.kinect.file import FileKinect
+        from placemate.drivers.kinect.file import FileKinect
 
         return FileKinect(config, log=context.get("log"))
     if isinstance(config, SimKinectConfig):
-        from drivers.kinect.sim import SimKinect
+        from placemate.drivers.kinect.sim import SimKinect
 
         return SimKinect(
             config,

@@ -7,9 +7,9 @@ import threading
 import time
 from collections.abc import Callable
 
-from drivers.kinect import FileKinectConfig, KinectFrame
-from drivers.kinect.formats import RecordingError, detect_format, load, sensor_frame
-from runtime.config import ConfigError
+from placemate.drivers.kinect import FileKinectConfig, KinectFrame
+from placemate.drivers.kinect.formats import RecordingError, detect_format, load, sensor_frame
+from placemate.runtime.config import ConfigError
 
 
 class FileKinect:

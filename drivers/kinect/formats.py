@@ -20,8 +20,8 @@ import math
 from collections.abc import Iterator
 from pathlib import Path
 
-from drivers.kinect import KINECT_V2_CAMERA, OPENNI_FRAME, KinectFrame, SensorFrame
-from runtime.messages import MessageError, Skeleton
+from placemate.drivers.kinect import KINECT_V2_CAMERA, OPENNI_FRAME, KinectFrame, SensorFrame
+from placemate.runtime.messages import MessageError, Skeleton
 
 log = logging.getLogger("placemate.kinect.file")
 FRAME_PERIOD = 1.0 / 30.0  # sources without their own clock run at the Kinect's 30 Hz
@@ -130,7 +130,7 @@ def _read_jsonl(path: Path, lines: Iterator[tuple[int, str]]) -> Iterator[Kinect
 def _read_mcap(path: Path) -> Iterator[KinectFrame]:
     from mcap.reader import make_reader
 
-    from runtime.messages import decode
+    from placemate.runtime.messages import decode
 
     with path.open("rb") as f:
         reader = make_reader(f)

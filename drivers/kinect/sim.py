@@ -31,10 +31,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from drivers.kinect import OPENNI_FRAME, KinectFrame, SimKinectConfig
-from processes.tracking.geometry import Extrinsic, Vec3, elevation_deg, norm, sub
-from runtime.config import TableConfig
-from runtime.messages import Action, TrialControl
+from placemate.drivers.kinect import OPENNI_FRAME, KinectFrame, SimKinectConfig
+from placemate.runtime.config import TableConfig
+from placemate.runtime.geometry import Extrinsic, Vec3, elevation_deg, norm, sub
+from placemate.runtime.messages import Action, TrialControl
 
 RAISE_TIME = 0.4  # seconds from rest to a full point, and back
 REAIM_TIME = 0.3  # seconds to swing a raised arm from one aim to the next
@@ -43,7 +43,7 @@ MAX_LEAN = 35.0  # degrees
 REST_FOREARM = 15.0  # degrees forward of hanging
 
 if TYPE_CHECKING:
-    from drivers.person import SimulatedPerson
+    from placemate.drivers.sim.person import SimulatedPerson
 
 
 @dataclass(frozen=True)
@@ -197,8 +197,8 @@ class SimKinect:
                     self.log.warning("trial %d has no scenario: the sim person rests", control.trial)
                 self._person, self._trial, self._wanted = None, None, None
                 return
-            from drivers.person import SimulatedPerson
-            from processes.planner.model import Grid
+            from placemate.drivers.sim.person import SimulatedPerson
+            from placemate.processes.planner.model import Grid
 
             grid = Grid(self.table.size, self.table.grid)
             person = SimulatedPerson(control.scenario, self.objects, grid)

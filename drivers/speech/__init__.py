@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
-from runtime.config import TableConfig
-from runtime.messages import Action, TrialControl
+from placemate.runtime.config import DEPLOY_PATH, TableConfig
+from placemate.runtime.messages import Action, TrialControl
 
 VAD_MODES = (0, 1, 2, 3)
 
@@ -69,7 +69,7 @@ class TextSpeechConfig:
     """A transcript of timed lines, `SECONDS TEXT` (`1.5 to the left of the bowl`), times
     from the process's start; `#` starts a comment."""
 
-    path: str = ""
+    path: str = field(default="", metadata=DEPLOY_PATH)
     speed: float = 1.0  # replay speed factor
     loop: bool = False
 
@@ -86,7 +86,7 @@ class WavSpeechConfig:
     rates and channel counts are converted), played as if live (`realtime`) or as fast as
     it decodes. Long audio is split into utterances by voice activity."""
 
-    path: str = ""
+    path: str = field(default="", metadata=DEPLOY_PATH)
     realtime: bool = True
     gap: float = 1.0  # s of silence between clips of a folder
     loop: bool = False
@@ -140,7 +140,7 @@ class SceneInfo:
 
 
 def recognizer_config(c: WavSpeechConfig | SimSpeechConfig) -> Any:
-    from drivers.speech.recognizer import RecognizerConfig
+    from placemate.drivers.speech.recognizer import RecognizerConfig
 
     return RecognizerConfig(oov_margin=c.oov_margin, min_confidence=c.min_confidence,
                             vad_mode=c.vad_mode, vad_window=c.vad_window)
@@ -150,15 +150,15 @@ def make_speech(config: TextSpeechConfig | WavSpeechConfig | SimSpeechConfig, sc
                 cache_dir: Path | None = None, log: logging.Logger | None = None) -> SpeechDriver:
     log = log or logging.getLogger("placemate.speech")
     if isinstance(config, TextSpeechConfig):
-        from drivers.speech.text import TextSpeech
+        from placemate.drivers.speech.text import TextSpeech
 
         return TextSpeech(config, log)
     if isinstance(config, WavSpeechConfig):
-        from drivers.speech.wav import WavSpeech
+        from placemate.drivers.speech.wav import WavSpeech
 
         return WavSpeech(config, scene, cache_dir, log)
     if isinstance(config, SimSpeechConfig):
-        from drivers.speech.sim import SimSpeech
+        from placemate.drivers.speech.sim import SimSpeech
 
         return SimSpeech(config, scene, cache_dir, log)
     raise ValueError(

@@ -13,8 +13,8 @@ import re
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 
-from processes.speech.phrases import JOINERS, NO, OBJECT_TEMPLATES, ROBOT_TEMPLATES, YES, sentence
-from runtime.messages import ROBOT_REF, Ref
+from placemate.processes.speech.phrases import JOINERS, NO, OBJECT_TEMPLATES, ROBOT_TEMPLATES, YES, sentence
+from placemate.runtime.messages import ROBOT_REF, Ref
 
 BOS, EOS = "<s>", "</s>"
 

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 import pocketsphinx
 
-from drivers.speech.lm import arpa, template_words, training_sentences
-from processes.speech.parser import tokens, words_of
+from placemate.drivers.speech.lm import arpa, template_words, training_sentences
+from placemate.processes.speech.parser import tokens, words_of
 
 RATE = 16000
 CMN_SHIFT = 4.0  # change of the running cepstral mean's c0 that calls for a second pass

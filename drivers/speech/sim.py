@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from drivers.speech import Heard, SceneInfo, SimSpeechConfig, recognizer_config
-from runtime.messages import Action, TrialControl
+from placemate.drivers.speech import Heard, SceneInfo, SimSpeechConfig, recognizer_config
+from placemate.runtime.messages import Action, TrialControl
 
 if TYPE_CHECKING:
-    from drivers.person import SimulatedPerson
+    from placemate.drivers.sim.person import SimulatedPerson
 
 
 @dataclass(order=True)
@@ -44,8 +44,8 @@ class SimSpeech:
         self.objects = dict(scene.objects)
         self.recognizer: Any = None
         if config.audio:
-            from drivers.speech.recognizer import Recognizer
-            from drivers.speech.synth import require
+            from placemate.drivers.speech.recognizer import Recognizer
+            from placemate.drivers.speech.synth import require
 
             require("espeak-ng")
             require("sox")
@@ -84,8 +84,8 @@ class SimSpeech:
                     self.log.warning("trial %d has no scenario: the sim person is silent", control.trial)
                 self._person, self._trial = None, None
                 return
-            from drivers.person import SimulatedPerson
-            from processes.planner.model import Grid
+            from placemate.drivers.sim.person import SimulatedPerson
+            from placemate.processes.planner.model import Grid
 
             grid = Grid(self.scene.table.size, self.scene.table.grid)
             self._person = SimulatedPerson(control.scenario, self.objects, grid)
@@ -151,7 +151,7 @@ class SimSpeech:
         if self.recognizer is None:
             now = time.time()
             return [Heard(text, 1.0, now, now, time.monotonic())]
-        from drivers.speech.synth import speak, with_noise
+        from placemate.drivers.speech.synth import speak, with_noise
 
         audio = with_noise(speak(text, self.config.voice_name, self.config.voice_speed),
                            self.config.snr_db, seed=self.spoken)

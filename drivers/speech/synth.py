@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from processes.speech.phrases import OBJECT_TEMPLATES, ROBOT_TEMPLATES, sentence
-from runtime.messages import ROBOT_REF, Expression, Ref
+from placemate.processes.speech.phrases import OBJECT_TEMPLATES, ROBOT_TEMPLATES, sentence
+from placemate.runtime.messages import ROBOT_REF, Expression, Ref
 
 RATE = 16000
 # US English voices (the recogniser's model is US English), male and female: those of
@@ -178,7 +178,7 @@ def score(samples: Sequence[Sample], recognizer: Any, objects: Sequence[str]) ->
     """Stream every sample through `recognizer` frame by frame, as a microphone would
     deliver it, parse what it accepts, and compare with the expected expression (the
     answer and the set of references must both match)."""
-    from processes.speech.parser import parse
+    from placemate.processes.speech.parser import parse
 
     out = Score()
     for s in samples:

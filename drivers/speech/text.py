@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from drivers.speech import Heard, TextSpeechConfig
+from placemate.drivers.speech import Heard, TextSpeechConfig
 
 
 def read_transcript(path: str | Path) -> list[tuple[float, str]]:

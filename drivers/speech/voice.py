@@ -40,7 +40,7 @@ class Voice:
         self.spoken = 0
         if mode == "off":
             return
-        from drivers.speech.synth import require
+        from placemate.drivers.speech.synth import require
 
         require("espeak-ng")
         if mode == "device" and not self._has_device():

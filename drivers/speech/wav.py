@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.speech import Heard, SceneInfo, WavSpeechConfig, recognizer_config
-from drivers.speech.recognizer import RATE, Hearing, Recognizer, read_wav
+from placemate.drivers.speech import Heard, SceneInfo, WavSpeechConfig, recognizer_config
+from placemate.drivers.speech.recognizer import RATE, Hearing, Recognizer, read_wav
 
 
 def audio_files(path: str | Path) -> list[Path]:

@@ -28,13 +28,13 @@ def _ms(seconds: list[float], q: float) -> float:
 def bench() -> dict[str, Any]:
     import pybullet as pb
 
-    from drivers.arm import PybulletArmConfig, make_arm
-    from drivers.arm.clearance import cell_center, compute_clearance, load_or_compute
-    from drivers.arm.interface import MotionResult
-    from drivers.arm.kinematics import ArmGeometry
-    from drivers.arm.motion import motion_time
-    from drivers.arm.sim import BaxterSim, down_orientation
-    from runtime.config import SceneConfig, TableConfig
+    from placemate.drivers.arm import PybulletArmConfig, make_arm
+    from placemate.drivers.arm.clearance import cell_center, compute_clearance, load_or_compute
+    from placemate.drivers.arm.interface import MotionResult
+    from placemate.drivers.arm.kinematics import ArmGeometry
+    from placemate.drivers.arm.motion import motion_time
+    from placemate.drivers.arm.sim import BaxterSim, down_orientation
+    from placemate.runtime.config import SceneConfig, TableConfig
 
     table, scene, geometry = TableConfig(), SceneConfig(), ArmGeometry()
 

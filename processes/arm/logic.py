@@ -11,9 +11,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from drivers.arm.clearance import cell_of, nearest_valid
-from drivers.arm.interface import MotionResult
-from runtime.messages import ArmCommand, ArmState
+from placemate.drivers.arm.clearance import cell_of, nearest_valid
+from placemate.drivers.arm.interface import MotionResult
+from placemate.runtime.messages import ArmCommand, ArmState
 
 BUSY = "busy"
 NOT_HOLDING = "not holding an object; send home first"

@@ -23,17 +23,18 @@ import logging
 import math
 import os
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from drivers.arm import FileArmConfig, PybulletArmConfig
-from processes.arm.logic import MAX_COMPLETED, ArmCore, Completed
-from runtime.messages import ArmCommand, MessageError, decode
-from runtime.process import Context, ProcessSpec, Stop
+from placemate.drivers.arm import FileArmConfig, PybulletArmConfig
+from placemate.processes.arm.logic import MAX_COMPLETED, ArmCore, Completed
+from placemate.runtime.config import DEPLOY_PATH
+from placemate.runtime.messages import ArmCommand, MessageError, decode
+from placemate.runtime.process import Context, ProcessSpec, Stop
 
 if TYPE_CHECKING:
-    from drivers.arm.interface import Arm, MotionResult
+    from placemate.drivers.arm.interface import Arm, MotionResult
 
 STATE_PERIOD_S = 0.05
 COMPLETED_FILE = "arm-completed.jsonl"
@@ -55,7 +56,7 @@ class ArmOptions:
     hover_height: float = 0.15
     safer_actions: bool = True
     base: tuple[float, float, float] = (-0.25, 0.94, -0.10)
-    cache_dir: str = ""
+    cache_dir: str = field(default="", metadata=DEPLOY_PATH)
     command_sources: tuple[str, ...] = ("planner",)
     commander: str = "planner"
     hold_timeout: float = 20.0
@@ -69,15 +70,15 @@ class ArmOptions:
                 and self.hold_timeout > 0):
             raise ValueError("hold_timeout: seconds (> 0) the commander may be gone, e.g. 20.0; "
                              f"got {self.hold_timeout!r}")
-        from drivers.arm.kinematics import ArmGeometry
+        from placemate.drivers.arm.kinematics import ArmGeometry
 
         ArmGeometry(base=self.base, hover_height=self.hover_height)  # raises naming the field
 
 
 def start(ctx: Context) -> Stop | None:
-    from drivers.arm import make_arm
-    from drivers.arm.clearance import load_or_compute
-    from drivers.arm.kinematics import ArmGeometry
+    from placemate.drivers.arm import make_arm
+    from placemate.drivers.arm.clearance import load_or_compute
+    from placemate.drivers.arm.kinematics import ArmGeometry
 
     opts: ArmOptions = ctx.options
     geometry = ArmGeometry(base=opts.base, hover_height=opts.hover_height)

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from runtime.messages import Belief
+from placemate.runtime.messages import Belief
 
 MAX_DEGREE = 119
 

@@ -29,7 +29,7 @@ DELIVERY_FRAMES = 180
 
 
 def _scene(grid: tuple[int, int]) -> Any:
-    from runtime.messages import Scene, SceneObject
+    from placemate.runtime.messages import Scene, SceneObject
 
     return Scene(size=(1.135, 1.88), grid=grid, held="box", objects=(
         SceneObject("bowl", (0.30, 0.45)), SceneObject("fork", (0.55, 0.95)),
@@ -37,8 +37,8 @@ def _scene(grid: tuple[int, int]) -> Any:
 
 
 def _beliefs(grid: tuple[int, int], count: int) -> list[bytes]:
-    from processes.face.belief import confusion_degree, entropy
-    from runtime.messages import Belief, Header, encode
+    from placemate.processes.face.belief import confusion_degree, entropy
+    from placemate.runtime.messages import Belief, Header, encode
 
     gx, gy = grid
     ix, iy = np.mgrid[0:gx, 0:gy]
@@ -61,11 +61,11 @@ def _naive_screen(state: Any, grid: tuple[int, int]) -> np.ndarray:
     """The baseline: every cell a rectangle, the face drawn anew, the layout recomputed."""
     import cv2
 
-    from faces.draw import draw_face
-    from faces.library import Face, params_of
-    from processes.face.belief import heat
-    from processes.face.compose import CAPTION_H, FACE_PANEL_W, SCREEN, caption
-    from processes.face.heatmap import LUT, OBJECT
+    from placemate.faces.draw import draw_face
+    from placemate.faces.library import Face, params_of
+    from placemate.processes.face.belief import heat
+    from placemate.processes.face.compose import CAPTION_H, FACE_PANEL_W, SCREEN, caption
+    from placemate.processes.face.heatmap import LUT, OBJECT
 
     w, h = SCREEN
     screen = np.zeros((h, w, 3), dtype=np.uint8)
@@ -92,9 +92,9 @@ def _naive_screen(state: Any, grid: tuple[int, int]) -> np.ndarray:
 def measure(grid: tuple[int, int], samples: int = SAMPLES, naive: bool = False) -> dict[str, float]:
     import cv2
 
-    from processes.face.compose import Composer
-    from processes.face.state import DisplayState
-    from runtime.messages import Belief, decode
+    from placemate.processes.face.compose import Composer
+    from placemate.processes.face.state import DisplayState
+    from placemate.runtime.messages import Belief, decode
 
     composer = Composer()
     composer.warm()
@@ -123,10 +123,10 @@ def measure_delivery(grid: tuple[int, int] = (9, 15)) -> dict[str, float]:
     from pathlib import Path
     from urllib.parse import urlparse
 
-    from drivers.display import WebDisplayConfig, make_display
-    from processes.face.compose import Composer
-    from processes.face.state import DisplayState
-    from runtime.messages import Belief, decode
+    from placemate.drivers.face import WebDisplayConfig, make_display
+    from placemate.processes.face.compose import Composer
+    from placemate.processes.face.state import DisplayState
+    from placemate.runtime.messages import Belief, decode
 
     composer = Composer()
     composer.warm()

@@ -18,7 +18,7 @@ def _degrees(text: str) -> tuple[int, ...]:
 
 
 def cli(argv: list[str]) -> int:
-    from faces.library import SHEET_DEGREES
+    from placemate.faces.library import SHEET_DEGREES
 
     ap = argparse.ArgumentParser(prog="placemate faces", description=(
         "Render the robot's faces: a contact sheet of confusion degrees (and the pleased face), "
@@ -33,7 +33,7 @@ def cli(argv: list[str]) -> int:
 
     import cv2
 
-    from faces.library import CONFUSION_DEGREES, Face, FaceLibrary, contact_sheet
+    from placemate.faces.library import CONFUSION_DEGREES, Face, FaceLibrary, contact_sheet
 
     if a.sheet:
         out = Path(a.sheet)

@@ -10,10 +10,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from faces.library import Face, FaceLibrary, FacePlayer
-from processes.face.heatmap import HeatMap, TableView, table_view
-from processes.face.state import DisplayState
-from runtime.messages import Scene
+from placemate.faces.library import Face, FaceLibrary, FacePlayer
+from placemate.processes.face.heatmap import HeatMap, TableView, table_view
+from placemate.processes.face.state import DisplayState
+from placemate.runtime.messages import Scene
 
 SCREEN = (1024, 600)
 CAPTION_H = 32

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from processes.face.belief import heat
+from placemate.processes.face.belief import heat
 
 GRID_LINE = (70, 70, 70)
 BORDER = (40, 40, 40)

@@ -18,8 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from drivers.display import FileDisplayConfig, WebDisplayConfig
-from runtime.messages import (
+from placemate.drivers.face import FileDisplayConfig, WebDisplayConfig
+from placemate.runtime.messages import (
     Action,
     ArmState,
     Belief,
@@ -31,7 +31,7 @@ from runtime.messages import (
     TrialEvent,
     decode,
 )
-from runtime.process import Context, ProcessSpec, Stop
+from placemate.runtime.process import Context, ProcessSpec, Stop
 
 FRAME_PERIOD_S = 1.0 / 30.0
 MODES = ("none", "H", "HF")
@@ -70,10 +70,10 @@ def deploy_scene(ctx: Context) -> Scene:
 
 
 def start(ctx: Context) -> Stop | None:
-    from drivers.display import make_display
-    from processes.face.belief import BeliefError
-    from processes.face.compose import Composer
-    from processes.face.state import DisplayState
+    from placemate.drivers.face import make_display
+    from placemate.processes.face.belief import BeliefError
+    from placemate.processes.face.compose import Composer
+    from placemate.processes.face.state import DisplayState
 
     options: FaceOptions = ctx.options
     node = ctx.node

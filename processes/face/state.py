@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from processes.face.belief import belief_array, confusion_degree
-from runtime.messages import Action, ArmState, Belief, Scene, TrialControl, TrialEvent
+from placemate.processes.face.belief import belief_array, confusion_degree
+from placemate.runtime.messages import Action, ArmState, Belief, Scene, TrialControl, TrialEvent
 
 MODES = ("none", "H", "HF")
 

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from drivers.person import PersonParams, SimulatedPerson, make_scenario
-from processes.planner.model import (
+from placemate.drivers.sim.person import PersonParams, SimulatedPerson, make_scenario
+from placemate.processes.planner.model import (
     GAMMA,
     REWARD_PLACE_BAD,
     REWARD_PLACE_GOOD,
@@ -30,10 +30,10 @@ from processes.planner.model import (
     Observation,
     PlacementModel,
 )
-from processes.planner.solver import PLACE_MIN, Decision, Solver, SolverConfig
-from processes.planner.trial import TrialCore
-from runtime.config import DEFAULT_OBJECTS
-from runtime.messages import Ref
+from placemate.processes.planner.solver import PLACE_MIN, Decision, Solver, SolverConfig
+from placemate.processes.planner.trial import TrialCore
+from placemate.runtime.config import DEFAULT_OBJECTS
+from placemate.runtime.messages import Ref
 
 TABLE = (1.135, 1.88)
 OBJECTS = {o.name: (float(o.xy[0]), float(o.xy[1])) for o in DEFAULT_OBJECTS}

@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from processes.planner.model import XY, Cell
-from processes.planner.solver import Decision
-from runtime.messages import MessageError, TrialControl
+from placemate.processes.planner.model import XY, Cell
+from placemate.processes.planner.solver import Decision
+from placemate.runtime.messages import MessageError, TrialControl
 
 VERSION = 1
 FILE = "planner-trial.json"

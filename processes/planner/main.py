@@ -37,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from processes.planner import checkpoint
-from processes.planner.model import (
+from placemate.processes.planner import checkpoint
+from placemate.processes.planner.model import (
     PROFILES,
     XY,
     Grid,
@@ -47,10 +47,10 @@ from processes.planner.model import (
     confusion,
     entropy,
 )
-from processes.planner.solver import Decision, SolverConfig
-from processes.planner.trial import TrialCore
-from processes.planner.window import StepWindow
-from runtime.messages import (
+from placemate.processes.planner.solver import Decision, SolverConfig
+from placemate.processes.planner.trial import TrialCore
+from placemate.processes.planner.window import StepWindow
+from placemate.runtime.messages import (
     Action,
     ArmCommand,
     ArmState,
@@ -64,7 +64,7 @@ from runtime.messages import (
     TrialEvent,
     encode,
 )
-from runtime.process import Context, ProcessSpec, Stop
+from placemate.runtime.process import Context, ProcessSpec, Stop
 
 RESEND_PERIOD = 1.0  # s without any arm state mentioning a command before it is sent again
 PREVIEW_MIN_GAP = 0.002  # s: at most one observation-driven preview per this interval
@@ -191,8 +191,8 @@ class Planner:
     def reachable_cells(self) -> np.ndarray:
         """The arm's clearance map, for the arm this deploy file configures (its base and
         hover height), from the cache the arm process shares."""
-        from drivers.arm.clearance import clearance_map
-        from drivers.arm.kinematics import ArmGeometry
+        from placemate.drivers.arm.clearance import clearance_map
+        from placemate.drivers.arm.kinematics import ArmGeometry
 
         arm = self.ctx.deploy.processes.get("arm")
         arm_options = arm.options if arm is not None else None

@@ -22,7 +22,7 @@ from functools import cached_property
 
 import numpy as np
 
-from runtime.messages import DIRECTIONS, ROBOT_REF, Ref
+from placemate.runtime.messages import DIRECTIONS, ROBOT_REF, Ref
 
 Cell = tuple[int, int]
 XY = tuple[float, float]

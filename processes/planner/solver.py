@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from processes.planner.model import (
+from placemate.processes.planner.model import (
     GAMMA,
     REWARD_PLACE_BAD,
     REWARD_PLACE_GOOD,

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from processes.planner.model import XY, Cell, Observation, PlacementModel
-from processes.planner.solver import Decision, Solver, SolverConfig
-from runtime.messages import CONFIGS
+from placemate.processes.planner.model import XY, Cell, Observation, PlacementModel
+from placemate.processes.planner.solver import Decision, Solver, SolverConfig
+from placemate.runtime.messages import CONFIGS
 
 
 def kinds_of(config: str) -> str:

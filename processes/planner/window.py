@@ -7,8 +7,8 @@ from __future__ import annotations
 import statistics
 from dataclasses import dataclass, field
 
-from processes.planner.model import XY, Observation
-from runtime.messages import Ref
+from placemate.processes.planner.model import XY, Observation
+from placemate.runtime.messages import Ref
 
 
 @dataclass

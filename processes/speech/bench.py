@@ -47,8 +47,8 @@ def _matches(affirm: bool | None, refs: set[Any], expected: Any) -> bool:
 
 
 def run_ours(samples: list[Any], recognizer: Any) -> dict[str, Any]:
-    from processes.speech.parser import parse
-    from runtime.messages import Header, encode
+    from placemate.processes.speech.parser import parse
+    from placemate.runtime.messages import Header, encode
 
     latencies: list[float] = []
     speech_to_expr: list[float] = []
@@ -106,7 +106,7 @@ def run_baseline(samples: list[Any]) -> dict[str, Any]:
 
     import pocketsphinx
 
-    from processes.speech.parser import parse
+    from placemate.processes.speech.parser import parse
 
     model = pocketsphinx.get_model_path()
     decoder = pocketsphinx.Decoder(
@@ -139,8 +139,8 @@ def run_baseline(samples: list[Any]) -> dict[str, Any]:
 
 
 def bench() -> dict[str, Any]:
-    from drivers.speech.recognizer import Recognizer, RecognizerConfig
-    from drivers.speech.synth import synthesized_set
+    from placemate.drivers.speech.recognizer import Recognizer, RecognizerConfig
+    from placemate.drivers.speech.synth import synthesized_set
 
     t0 = time.perf_counter()
     samples = synthesized_set(SENTENCES, OBJECTS, seed=21, snr_db=(30.0, 25.0, 20.0, 15.0),

@@ -13,8 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from runtime.config import DEFAULT_OBJECTS, ConfigError, SceneConfig, load_deploy
-from runtime.messages import ROBOT_REF, Expression
+from placemate.runtime.config import DEFAULT_OBJECTS, ConfigError, SceneConfig, load_deploy
+from placemate.runtime.messages import ROBOT_REF, Expression
 
 
 def _scene(a: argparse.Namespace) -> tuple[list[str], dict[str, str]]:
@@ -58,7 +58,7 @@ def cmd_parse(argv: list[str]) -> int:
     p = _parser("parse", "what the language parser makes of a sentence")
     p.add_argument("text", nargs="+", help="the sentence")
     a = p.parse_args(argv)
-    from processes.speech.parser import parse
+    from placemate.processes.speech.parser import parse
 
     objects, synonyms = _scene(a)
     e = parse(" ".join(a.text), objects, synonyms)
@@ -70,9 +70,9 @@ def cmd_hear(argv: list[str]) -> int:
     p = _parser("hear", "recognise (pocketsphinx) and parse one audio file or a folder of clips")
     p.add_argument("audio", help="a WAV file (any rate, mono or stereo) or a folder of them")
     a = p.parse_args(argv)
-    from drivers.speech.recognizer import Recognizer, RecognizerConfig, read_wav
-    from drivers.speech.wav import audio_files
-    from processes.speech.parser import parse
+    from placemate.drivers.speech.recognizer import Recognizer, RecognizerConfig, read_wav
+    from placemate.drivers.speech.wav import audio_files
+    from placemate.processes.speech.parser import parse
 
     objects, synonyms = _scene(a)
     try:

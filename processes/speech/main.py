@@ -17,12 +17,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.speech import Heard, SimSpeechConfig, TextSpeechConfig, WavSpeechConfig
-from processes.speech.parser import parse
-from runtime.config import ConfigError
-from runtime.messages import ROBOT_REF, Action, Header, Scene, TrialControl, Utterance
-from runtime.node import Node
-from runtime.process import Context, ProcessSpec, Stop
+from placemate.drivers.speech import Heard, SimSpeechConfig, TextSpeechConfig, WavSpeechConfig
+from placemate.processes.speech.parser import parse
+from placemate.runtime.config import ConfigError
+from placemate.runtime.messages import ROBOT_REF, Action, Header, Scene, TrialControl, Utterance
+from placemate.runtime.node import Node
+from placemate.runtime.process import Context, ProcessSpec, Stop
 
 VOICES = ("device", "files", "off")
 
@@ -88,14 +88,14 @@ class Listener:
 
 
 def start(ctx: Context) -> Stop | None:
-    from drivers.speech import PersonDriven, SceneInfo, make_speech
+    from placemate.drivers.speech import PersonDriven, SceneInfo, make_speech
 
     scene = ctx.deploy.scene
     objects = tuple(o.name for o in scene.objects)
     opts: SpeechOptions = ctx.options
     voice = None
     if opts.voice != "off":
-        from drivers.speech.voice import Voice
+        from placemate.drivers.speech.voice import Voice
 
         voice = Voice(opts.voice, ctx.run_dir / "voice", opts.voice_name, opts.voice_speed, ctx.log)
     listener = Listener(ctx.node, objects, scene.held, opts.synonyms, voice)

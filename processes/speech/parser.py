@@ -18,7 +18,7 @@ import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-from runtime.messages import ROBOT_REF, Expression, Ref
+from placemate.runtime.messages import ROBOT_REF, Expression, Ref
 
 MAX_REFS = 16
 # Unknown words allowed between a direction and its object ("left of the big red spoon").

@@ -10,7 +10,7 @@ from __future__ import annotations
 import random
 from collections.abc import Sequence
 
-from runtime.messages import ROBOT_REF, Ref
+from placemate.runtime.messages import ROBOT_REF, Ref
 
 YES = ("yes", "yeah", "yep", "correct", "that's it", "right there", "that's right", "exactly")
 # Before a reference, "that's right in front of the cup" would read as "just in front of".

@@ -21,11 +21,11 @@ RATE = 30.0
 
 def _frames(n: int) -> list[Any]:
     """Simulated-person frames: the arm rises, points at a target, rests, points elsewhere."""
-    from drivers.kinect import SimKinectConfig
-    from drivers.kinect.sim import SimKinect
-    from processes.tracking.geometry import Extrinsic
-    from processes.tracking.pointing import TrackingOptions
-    from runtime.config import TableConfig
+    from placemate.drivers.kinect import SimKinectConfig
+    from placemate.drivers.kinect.sim import SimKinect
+    from placemate.processes.tracking.pointing import TrackingOptions
+    from placemate.runtime.config import TableConfig
+    from placemate.runtime.geometry import Extrinsic
 
     o = TrackingOptions()
     sim = SimKinect(SimKinectConfig(seed=1), Extrinsic.from_pose(o.sensor_xyz, o.sensor_rpy), TableConfig(), {})
@@ -44,9 +44,9 @@ def _percentile(values: list[float], q: float) -> float:
 
 
 def _throughput(frames: list[Any]) -> dict[str, float]:
-    from processes.tracking.pointing import PointingTracker, TrackingOptions
-    from runtime.config import TableConfig
-    from runtime.messages import Header, Skeleton, decode, encode
+    from placemate.processes.tracking.pointing import PointingTracker, TrackingOptions
+    from placemate.runtime.config import TableConfig
+    from placemate.runtime.messages import Header, Skeleton, decode, encode
 
     tracker = PointingTracker(TrackingOptions(), TableConfig().size)
     t0 = time.perf_counter()
@@ -67,12 +67,11 @@ def _throughput(frames: list[Any]) -> dict[str, float]:
 def _latency(frames: list[Any]) -> dict[str, Any]:
     import socket
 
-    from processes.tracking.main import TrackingLoop, wire_skeleton
-    from processes.tracking.pointing import PointingTracker, TrackingOptions
-    from runtime.bus import BusConfig
-    from runtime.config import TableConfig
-    from runtime.messages import Pointing, Skeleton
-    from runtime.node import Node
+    from placemate.processes.tracking.main import TrackingLoop, wire_skeleton
+    from placemate.processes.tracking.pointing import PointingTracker, TrackingOptions
+    from placemate.runtime.config import BusConfig, TableConfig
+    from placemate.runtime.messages import Pointing, Skeleton
+    from placemate.runtime.node import Node
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -8,7 +8,7 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
-from processes.tracking.pointing import ARMS, FrameResult, PointingTracker, TrackingOptions
+from placemate.processes.tracking.pointing import ARMS, FrameResult, PointingTracker, TrackingOptions
 
 
 @dataclass
@@ -92,7 +92,7 @@ def track_file(
 ) -> dict[str, Any]:
     from pathlib import Path
 
-    from drivers.kinect.formats import detect_format, load, sensor_frame
+    from placemate.drivers.kinect.formats import detect_format, load, sensor_frame
 
     kind = detect_format(Path(path)) if fmt == "auto" else fmt
     frames = load(path, kind, body)
@@ -129,8 +129,8 @@ def cli(argv: list[str]) -> int:
 
     from dataclasses import replace
 
-    from drivers.kinect.formats import RecordingError
-    from runtime.config import ConfigError, TableConfig, load_deploy
+    from placemate.drivers.kinect.formats import RecordingError
+    from placemate.runtime.config import ConfigError, TableConfig, load_deploy
 
     options, table = TrackingOptions(), TableConfig()
     try:

@@ -11,11 +11,11 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
-from drivers.kinect import FileKinectConfig, SimKinectConfig
-from processes.tracking.pointing import PointingTracker, TrackingOptions
-from runtime.messages import MAX_COORD, Action, Skeleton, TrialControl
-from runtime.node import Node
-from runtime.process import Context, ProcessSpec, Stop
+from placemate.drivers.kinect import FileKinectConfig, SimKinectConfig
+from placemate.processes.tracking.pointing import PointingTracker, TrackingOptions
+from placemate.runtime.messages import MAX_COORD, Action, Skeleton, TrialControl
+from placemate.runtime.node import Node
+from placemate.runtime.process import Context, ProcessSpec, Stop
 
 
 def wire_skeleton(
@@ -58,7 +58,7 @@ class TrackingLoop:
 
 
 def start(ctx: Context) -> Stop | None:
-    from drivers.kinect import KinectFrame, PersonDriven, make_kinect
+    from placemate.drivers.kinect import KinectFrame, PersonDriven, make_kinect
 
     tracker = PointingTracker(ctx.options, ctx.deploy.table.size)
     loop = TrackingLoop(ctx.node, tracker)

@@ -29,8 +29,8 @@ from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from processes.tracking.filter import OneEuro2D
-from processes.tracking.geometry import (
+from placemate.processes.tracking.filter import OneEuro2D
+from placemate.runtime.geometry import (
     Extrinsic,
     Vec3,
     angle_deg,
@@ -39,7 +39,7 @@ from processes.tracking.geometry import (
     sub,
     table_hit,
 )
-from runtime.messages import Pointing
+from placemate.runtime.messages import Pointing
 
 ARMS = ("left", "right")
 RAYS = ("shoulder", "elbow")

@@ -1,0 +1,1 @@
+"""placemate: the application: the command line, trials, demo, evaluator, benchmarks."""

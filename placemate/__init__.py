@@ -1,0 +1,1 @@
+"""placemate: a robot runtime for collaborative placement."""

@@ -1,0 +1,1 @@
+"""The arm process: hover, place and home on a real or simulated arm."""

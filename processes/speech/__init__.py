@@ -1,0 +1,1 @@
+"""The speech process: utterances in, parsed expressions out."""

@@ -1,1 +1,0 @@
-"""A minimal node for the foundation tests: it echoes every valid message back."""

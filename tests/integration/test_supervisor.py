@@ -1,0 +1,129 @@
+"""The supervisor with real children: restarts with backoff, gives up on a crash loop,
+stops everything on Ctrl-C, and leaves no orphan when it is killed itself."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from typing import Any
+
+import pytest
+
+from placemate.runtime.supervisor import query_status
+from tests.support.harness import System
+
+pytestmark = pytest.mark.timeout(90)
+
+
+def status(s: System) -> dict[str, Any]:
+    assert s.node is not None
+    st = query_status(s.node)
+    assert st is not None, "the supervisor did not answer"
+    return st
+
+
+def wait_status(s: System, pred: Any, timeout: float = 20.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout
+    while True:
+        st = status(s)
+        if pred(st):
+            return st
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"status never matched: {st}")
+        time.sleep(0.1)  # polling a query, not synchronising on a sleep
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie of ours still answers kill(0); treat reaped-or-zombie as gone
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_killed_child_is_restarted_and_comes_back(system: System) -> None:
+    system.deploy["processes"]["testnode"] = {"restart": "always", "restart_delay": 0.3}
+    system.up()
+    system.open()
+    system.wait_alive("testnode")
+    first = wait_status(system, lambda st: st["testnode"]["state"] == "running")
+    pid = first["testnode"]["pid"]
+    killed_at = time.monotonic()
+    os.kill(pid, signal.SIGKILL)
+    system.wait_alive("testnode", alive=False, timeout=10)
+    system.wait_alive("testnode", timeout=20)
+    back_after = time.monotonic() - killed_at
+    st = wait_status(system, lambda st: st["testnode"]["state"] == "running")
+    assert st["testnode"]["restarts"] == 1
+    assert st["testnode"]["pid"] != pid
+    assert back_after >= 0.3  # the backoff was honoured
+    print(f"testnode served again {back_after:.2f} s after kill -9")
+
+
+def test_crash_loop_is_given_up_and_reported(system: System) -> None:
+    system.deploy["processes"]["testnode"] = {
+        "crash_at_start": True, "restart": "on-failure", "restart_delay": 0.05,
+        "max_restart_delay": 0.1, "max_restarts": 2, "restart_window": 60.0,
+    }
+    system.up()
+    system.open()
+    st = wait_status(system, lambda st: st["testnode"]["state"] == "failed", timeout=60)
+    assert st["testnode"]["restarts"] == 2
+    assert st["testnode"]["pid"] is None
+    assert "crash_at_start" in (system.run_dir / "testnode.log").read_text()
+
+
+def test_ctrl_c_stops_every_child(system: System) -> None:
+    system.deploy["processes"]["testnode"] = {}
+    sup = system.up()
+    system.open()
+    system.wait_alive("testnode")
+    pid = status(system)["testnode"]["pid"]
+    sup.send_signal(signal.SIGINT)
+    assert sup.wait(timeout=10) == 0
+    assert not pid_alive(pid)
+
+
+def test_killed_supervisor_leaves_no_orphans(system: System) -> None:
+    system.deploy["processes"]["testnode"] = {}
+    system.deploy["processes"]["second"] = {"kind": "testnode"}
+    sup = system.up()
+    system.open()
+    system.wait_alive("testnode")
+    system.wait_alive("second")
+    pids = [s["pid"] for s in status(system).values()]
+    sup.kill()
+    sup.wait(timeout=5)
+    deadline = time.monotonic() + 2.0
+    while any(pid_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    survivors = [p for p in pids if pid_alive(p)]
+    assert not survivors, f"children outlived the supervisor by 2 s: {survivors}"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_process_stops_cleanly_within_two_seconds(system: System, sig: int) -> None:
+    system.deploy["processes"]["testnode"] = {}
+    proc = system.start("testnode")
+    system.open()
+    system.wait_alive("testnode")
+    sent = time.monotonic()
+    os.killpg(proc.pid, sig)
+    assert proc.wait(timeout=2) == 0
+    took = time.monotonic() - sent
+    system.wait_alive("testnode", alive=False, timeout=5)
+    assert "stopping" in system.log_tail("testnode")
+    print(f"stopped {took:.2f} s after {signal.Signals(sig).name}")
+
+
+def test_a_bad_deploy_file_exits_2_naming_the_key(system: System) -> None:
+    system.deploy["processes"]["testnode"] = {"restart": "sometimes"}
+    proc = system.up()
+    assert proc.wait(timeout=20) == 2
+    assert "restart" in system.log_tail("supervisor") and "on-failure" in system.log_tail("supervisor")

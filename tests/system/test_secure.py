@@ -1,0 +1,329 @@
+"""deploy/secure.toml: mutual TLS with the certificates of `placemate certs` and the router's
+access control. A session without a certificate of the robot's CA cannot connect; a process
+with a valid certificate but another name cannot move the arm (the arm never sees its
+command) nor start trials; the planner can; and a peer cannot get around the router."""
+
+from __future__ import annotations
+
+import json
+import stat
+import threading
+import tomllib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+from cryptography import x509
+from cryptography.hazmat.primitives.asymmetric import ec
+from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from placemate.app.certs import cli as certs_cli
+from placemate.app.certs import generate
+from placemate.runtime import bus as busmod
+from placemate.runtime.bus import zenoh_config
+from placemate.runtime.client import Client
+from placemate.runtime.config import BusConfig, ConfigError, build, load_deploy
+from placemate.runtime.messages import ArmCommand, ArmState, Header, TrialControl, encode
+from tests.support.harness import REPO, Inbox, System, free_port
+
+pytestmark = pytest.mark.timeout(60)
+SECURE = REPO / "deploy" / "secure.toml"
+NAMES = ["supervisor", "operator", "planner", "tracking", "arm", "face"]
+
+
+def secure_bus_table() -> dict[str, Any]:
+    table: dict[str, Any] = tomllib.loads(SECURE.read_text())["bus"]
+    return table
+
+
+# --- certificates ---
+
+
+def _cn(cert: x509.Certificate) -> str:
+    return str(cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value)
+
+
+def test_certs_are_one_per_process_signed_by_the_robot_ca(tmp_path: Path) -> None:
+    assert certs_cli([str(tmp_path), "--name", "testnode", "--host", "10.77.0.1"]) == 0
+    ca = x509.load_pem_x509_certificate((tmp_path / "ca.pem").read_bytes())
+    ca_key = ca.public_key()
+    assert isinstance(ca_key, ec.EllipticCurvePublicKey)
+    for name in ["supervisor", "operator", "tracking", "speech", "planner", "arm", "face", "testnode"]:
+        cert = x509.load_pem_x509_certificate((tmp_path / f"{name}.pem").read_bytes())
+        assert _cn(cert) == name
+        assert cert.issuer == ca.subject
+        cert.verify_directly_issued_by(ca)
+        assert stat.S_IMODE((tmp_path / f"{name}.key").stat().st_mode) == 0o600
+        usages = cert.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value
+        # Only the router's certificate may serve, and it names the router's addresses.
+        assert (ExtendedKeyUsageOID.SERVER_AUTH in usages) == (name == "supervisor")
+    san = x509.load_pem_x509_certificate((tmp_path / "supervisor.pem").read_bytes()).extensions \
+        .get_extension_for_class(x509.SubjectAlternativeName).value
+    assert [str(ip) for ip in san.get_values_for_type(x509.IPAddress)] == ["10.77.0.1"]
+    assert stat.S_IMODE((tmp_path / "ca.key").stat().st_mode) == 0o600
+    # Certificates issued later join the same robot: the CA is reused.
+    ca_before = (tmp_path / "ca.pem").read_bytes()
+    assert certs_cli([str(tmp_path), "--name", "extra"]) == 0
+    assert (tmp_path / "ca.pem").read_bytes() == ca_before
+    extra = x509.load_pem_x509_certificate((tmp_path / "extra.pem").read_bytes())
+    extra.verify_directly_issued_by(ca)
+
+
+def test_certs_for_a_deploy_file_cover_its_processes_and_router_address(tmp_path: Path) -> None:
+    deploy = tmp_path / "d.toml"
+    port = free_port()
+    deploy.write_text(f'[bus]\nmode = "client"\nconnect = ["tls/192.0.2.7:{port}"]\nlisten = []\n'
+                      f'router_listen = ["tls/192.0.2.7:{port}"]\ntls_dir = "x"\n[processes.testnode]\n')
+    assert certs_cli([str(tmp_path / "c"), "--deploy", str(deploy)]) == 0
+    assert sorted(p.stem for p in (tmp_path / "c").glob("*.pem")) == ["ca", "operator", "supervisor", "testnode"]
+    san = x509.load_pem_x509_certificate((tmp_path / "c" / "supervisor.pem").read_bytes()).extensions \
+        .get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "192.0.2.7" in [str(ip) for ip in san.get_values_for_type(x509.IPAddress)]
+
+
+def test_certs_bad_input_is_an_error_that_writes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert certs_cli([str(tmp_path / "c"), "--name", "../evil"]) == 2
+    assert "'../evil'" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+    assert certs_cli([str(tmp_path / "c"), "--days", "0"]) == 2
+    assert not (tmp_path / "c").exists()
+
+
+# --- the deploy file's [bus] ---
+
+
+def test_secure_deploy_file_is_tls_client_mode_with_access_control() -> None:
+    deploy = load_deploy(SECURE)
+    bus = deploy.bus
+    assert bus.mode == "client" and not bus.listen and not bus.multicast
+    assert all(e.startswith("tls/127.0.0.1:") for e in (*bus.connect, *bus.router_listen))
+    assert bus.writers["arm/command"] == ("planner",)
+    assert "planner" in bus.writers["trial/control"]
+    assert bus.as_router().writers == bus.writers and bus.as_router().tls_dir == bus.tls_dir
+
+
+def test_default_deploy_stays_on_loopback() -> None:
+    bus = load_deploy(REPO / "deploy" / "sim.toml").bus
+    assert not bus.multicast
+    assert all(e.split("/", 1)[1].startswith("127.0.0.1:") for e in (*bus.connect, *bus.listen, *bus.router_listen))
+    assert not bus.tls_dir and not bus.writers
+
+
+@pytest.mark.parametrize(("change", "key", "words"), [
+    ({"mode": "peer"}, "bus.mode", "past the router"),
+    ({"listen": ["tls/127.0.0.1:0"]}, "bus.listen", "past the router"),
+    ({"connect": ["tcp/127.0.0.1:7448"]}, "bus.connect", "tls/HOST:PORT"),
+    ({"tls_dir": ""}, "bus.writers", "placemate certs"),
+    ({"writers": {"arm/comand": ["planner"]}}, "bus.writers", "unknown key 'arm/comand'"),
+    ({"writers": {"arm/command": []}}, "bus.writers", "at least one"),
+    ({"writers": {"arm/command": ["plan ner"]}}, "bus.writers", "not a process name"),
+])
+def test_bad_secure_bus_settings_name_the_key(change: dict[str, Any], key: str, words: str) -> None:
+    table = {**secure_bus_table(), **change}
+    with pytest.raises(ConfigError) as e:
+        build(BusConfig, table, "bus")
+    assert key in str(e.value) and words in str(e.value)
+
+
+def test_a_missing_certificate_names_the_file_and_the_fix(tmp_path: Path) -> None:
+    bus = build(BusConfig, {**secure_bus_table(), "tls_dir": str(tmp_path)}, "bus")
+    with pytest.raises(ValueError, match=r"ca\.pem not found.*placemate certs"):
+        zenoh_config(bus, "planner", "placemate/x")
+    generate(tmp_path, ["arm"])
+    with pytest.raises(ValueError, match=r"no certificate for 'planner'.*operator\.pem.*--name planner"):
+        zenoh_config(bus, "planner", "placemate/x")
+
+
+def test_access_control_denies_by_default_and_lists_the_writers() -> None:
+    bus = build(BusConfig, secure_bus_table(), "bus")
+    acl = busmod.access_control(bus, "placemate/r")
+    assert acl["enabled"] and acl["default_permission"] == "deny"
+    publish = next(r for r in acl["rules"] if r["id"] == "publish")
+    assert "placemate/r/arm/state" in publish["key_exprs"]
+    assert "placemate/r/arm/command" not in publish["key_exprs"]
+    assert "placemate/r/trial/control" not in publish["key_exprs"]
+    writers = {tuple(s["cert_common_names"]) for s in acl["subjects"] if "cert_common_names" in s}
+    assert writers == {tuple(v) for v in bus.writers.values()}
+
+
+# --- a running secure system ---
+
+
+@dataclass
+class Secure:
+    system: System
+    certs: Path
+    sets: tuple[str, ...]
+    clients: dict[str, Client]
+
+    def bus(self) -> BusConfig:
+        return load_deploy(self.system.path, self.sets).bus
+
+    def client(self, name: str) -> Client:
+        if name not in self.clients:
+            self.clients[name] = Client(name, self.system.ns, self.bus())
+        return self.clients[name]
+
+
+@pytest.fixture(scope="module")
+def secure(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Secure]:
+    """The supervisor (router with the access control of deploy/secure.toml) and the real
+    arm (file driver), every process a TLS client with its own certificate."""
+    tmp = tmp_path_factory.mktemp("secure")
+    certs = tmp / "certs"
+    generate(certs, NAMES)
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    table = secure_bus_table()
+    bus = {k: v for k, v in table.items() if k != "writers"}
+    bus.update(connect=[endpoint], router_listen=[endpoint], tls_dir=str(certs))
+    # The writers table's keys hold "/", so it goes in as overrides (the harness writes bare keys).
+    sets = tuple(f"bus.writers.{k}={json.dumps(v)}" for k, v in table["writers"].items())
+    s = System(tmp, {"bus": bus, "processes": {
+        "arm": {"driver": "file", "time_scale": 50.0, "cache_dir": str(tmp / "cache")}}})
+    state = Secure(s, certs, sets, {})
+    try:
+        s.up(*sets)
+        state.client("face").wait_alive(["supervisor", "arm"], timeout=50,
+                                        describe=lambda n: f"; log:\n{s.log_tail('supervisor')}")
+        yield state
+    finally:
+        for c in state.clients.values():
+            c.close()
+        s.close()
+
+
+def _refusing(conf: zenoh.Config) -> zenoh.Config:
+    """Give up connecting after 2 s instead of retrying for ever."""
+    conf.insert_json5("connect/timeout_ms", "2000")
+    conf.insert_json5("connect/exit_on_failure", "true")
+    return conf
+
+
+def test_a_session_without_a_certificate_cannot_connect(secure: Secure) -> None:
+    bus = secure.bus()
+    no_cert = _refusing(zenoh_config(bus, "operator", secure.system.ns))
+    no_cert.insert_json5("transport/link/tls", json.dumps({"root_ca_certificate": str(secure.certs / "ca.pem")}))
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(no_cert)
+    plain = _refusing(zenoh_config(BusConfig(mode="client", connect=tuple(
+        e.replace("tls/", "tcp/") for e in bus.connect), listen=()), "operator"))
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(plain)
+    # The same settings with the operator's certificate connect: the refusals were the certificate's.
+    zenoh.open(_refusing(zenoh_config(bus, "operator", secure.system.ns))).close()
+
+
+def test_a_certificate_of_another_ca_cannot_connect(secure: Secure, tmp_path: Path) -> None:
+    generate(tmp_path, ["planner"])  # a planner certificate, but not of this robot's CA
+    bus = secure.bus()
+    impostor = _refusing(zenoh_config(bus, "planner", secure.system.ns))
+    impostor.insert_json5("transport/link/tls/connect_certificate", json.dumps(str(tmp_path / "planner.pem")))
+    impostor.insert_json5("transport/link/tls/connect_private_key", json.dumps(str(tmp_path / "planner.key")))
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(impostor)
+
+
+def _wait_matching(session: zenoh.Session, key: str, timeout: float = 10.0) -> None:
+    """Wait until `session` knows a subscriber of `key`: a session puts nothing on a key
+    before it has learnt of one, which would pass for a refusal."""
+    publisher = session.declare_publisher(key)
+    matched = threading.Event()
+    listener = publisher.declare_matching_listener(lambda status: matched.set() if status.matching else None)
+    if publisher.matching_status.matching:
+        matched.set()
+    try:
+        assert matched.wait(timeout), f"no subscriber of {key} known within {timeout} s"
+    finally:
+        listener.undeclare()
+        publisher.undeclare()
+
+
+def test_only_the_supervisor_certificate_may_serve(tmp_path: Path) -> None:
+    """A process's key cannot pose as the router: its certificate is for clients only."""
+    generate(tmp_path, ["supervisor", "planner", "operator"])
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    bus = build(BusConfig, {**secure_bus_table(), "connect": [endpoint], "router_listen": [endpoint],
+                            "tls_dir": str(tmp_path)}, "bus")
+    for server, serves in (("planner", False), ("supervisor", True)):
+        with zenoh.open(zenoh_config(bus.as_router(), server, "placemate/x")):
+            client = _refusing(zenoh_config(bus, "operator", "placemate/x"))
+            if serves:
+                zenoh.open(client).close()
+            else:
+                with pytest.raises(zenoh.ZError):
+                    zenoh.open(client)
+
+
+def _as_planner(msg: Any) -> bytes:
+    """The message with a header claiming the planner sent it: the arm trusts only the
+    planner's `src`, and a header is easy to forge, a certificate is not."""
+    return encode(msg, Header(stamp=1.0, src="planner", seq=0))
+
+
+def _put_then_barrier(client: Client, msgs: list[Any], through: list[str]) -> None:
+    """Put `msgs` from `client` (as if from the planner), then query `stats/<p>` of each process in `through`. A
+    reply comes back over the links a put that passed the router took before it, so
+    whatever of `msgs` got through is already queued at those processes."""
+    for m in msgs:
+        _wait_matching(client.node.session, busmod.key(client.node.ns, m.KEY))
+    done = threading.Event()
+    answered: list[str] = []
+
+    def act() -> None:
+        for m in msgs:
+            client.node.publish_raw(m.KEY, _as_planner(m))
+        for p in through:
+            if client.node.query(f"stats/{p}", timeout=5.0):
+                answered.append(p)
+        done.set()
+
+    client.node.post(act)
+    assert done.wait(15) and answered == through, f"no stats reply from {set(through) - set(answered)}"
+
+
+def test_only_the_planner_moves_the_arm(secure: Secure) -> None:
+    watcher = secure.client("face")
+    watcher.node.serve_stats()
+    states: Inbox[ArmState] = watcher.inbox(ArmState)
+    controls: Inbox[TrialControl] = watcher.inbox(TrialControl)
+    states.get(timeout=10)
+    # Valid certificates, other names: tracking may do neither, the operator only trial/control.
+    _put_then_barrier(secure.client("tracking"), [ArmCommand(101, "home", None),
+                                                  TrialControl("start", 101, "GYR", "simple")], ["arm", "face"])
+    _put_then_barrier(secure.client("operator"), [ArmCommand(102, "home", None),
+                                                  TrialControl("start", 102, "GYR", "simple")], ["arm", "face"])
+    _put_then_barrier(secure.client("planner"), [ArmCommand(103, "home", None),
+                                                 TrialControl("stop", 103, "GYR", "simple")], ["arm", "face"])
+    answer = states.get(lambda s: s.last_id == 103, timeout=10)
+    assert answer.last_id == 103
+    assert not [s for s in states.messages() if s.last_id in (101, 102)], "the arm saw a forbidden command"
+    controls.get(lambda c: c.trial == 103, timeout=10)
+    assert [c.trial for c in controls.messages()] == [102, 103]
+    assert secure.system.procs["supervisor"].poll() is None
+
+
+def test_a_peer_cannot_go_around_the_router(secure: Secure) -> None:
+    """Peers meet through the router's gossip and would then talk directly, past its access
+    control: a peer with a valid certificate, listening, still reaches the arm only through
+    the router, because every process of the robot is the router's client."""
+    watcher = secure.client("face")
+    states: Inbox[ArmState] = watcher.inbox(ArmState)
+    states.get(timeout=10)
+    bus = secure.bus()
+    conf = zenoh_config(bus, "tracking", secure.system.ns)
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("listen/endpoints", json.dumps([f"tls/127.0.0.1:{free_port()}"]))
+    conf.insert_json5("transport/link/tls/listen_certificate", json.dumps(str(secure.certs / "supervisor.pem")))
+    conf.insert_json5("transport/link/tls/listen_private_key", json.dumps(str(secure.certs / "supervisor.key")))
+    ns = secure.system.ns
+    with zenoh.open(conf) as peer:
+        command = ArmCommand(201, "home", None)
+        _wait_matching(peer, f"{ns}/{ArmCommand.KEY}")
+        peer.put(f"{ns}/{ArmCommand.KEY}", _as_planner(command))
+        assert list(peer.get(f"{ns}/stats/arm", timeout=5.0)), "the arm's stats did not answer the peer"
+        _put_then_barrier(secure.client("planner"), [ArmCommand(202, "home", None)], ["arm"])
+        states.get(lambda s: s.last_id == 202, timeout=10)
+        assert not [s for s in states.messages() if s.last_id == 201], "a peer's command went around the router"
