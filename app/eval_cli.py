@@ -1,4 +1,4 @@
-"""`placemate eval`: the thesis's evaluation (DESIGN §7, §8) with the simulated person.
+"""`placemate eval`: the thesis's evaluation (docs/evaluation.md) with the simulated person.
 
 Progress on stderr, the table on stdout, `--json F` for the numbers, `--plots DIR` for the
 figures (like the thesis's figures 3-5). docs/evaluation.md describes all of it.

@@ -1,4 +1,4 @@
-"""The in-process evaluation (DESIGN §7, thesis §IV): trials of the planner's `TrialCore`
+"""The in-process evaluation (docs/evaluation.md, thesis §IV): trials of the planner's `TrialCore`
 against the simulated person, with the thesis's metrics and 95% intervals.
 
 Pure apart from the optional clearance map (computed by the arm package, cached on disk):
@@ -25,11 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from placemate.drivers.sim.person import PersonParams, SimulatedPerson, make_scenario
-from placemate.processes.planner.model import Grid, ModelConfig, Observation, PlacementModel
+from placemate.drivers.sim.person import PersonParams, SimulatedPerson
+from placemate.drivers.sim.scenario import make_scenario
+from placemate.processes.planner.model import ModelConfig, Observation, PlacementModel
 from placemate.processes.planner.solver import SolverConfig
 from placemate.processes.planner.trial import TrialCore
 from placemate.runtime.config import SceneConfig, TableConfig
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import CONFIGS, TASKS, Scenario
 
 XYZ = tuple[float, float, float]
@@ -39,7 +41,7 @@ Z95 = 1.959963984540054
 
 # The fallback arm model, used only when the arm package (drivers.arm) is not there: the
 # held object at home is Baxter's left hand in its neutral pose, (0.634, 0.829, 0.219) in the
-# base frame, with the base at (-0.25, 0.94, -0.10) in the table frame (DESIGN §3); it hovers
+# base frame, with the base at (-0.25, 0.94, -0.10) in the table frame (docs/arm.md); it hovers
 # 0.15 m over the table; it moves at a constant Cartesian speed plus a settle time per move,
 # and a place adds the descent, release and lift.
 FALLBACK_HOME: XYZ = (0.384, 1.769, 0.119)

@@ -1,4 +1,4 @@
-"""The wire contract v1 (DESIGN §4): every message as a frozen dataclass, one msgpack codec.
+"""The wire contract v1 (docs/messages.md): every message as a frozen dataclass, one msgpack codec.
 
 Each message type knows its key (relative to the namespace) and how to turn itself into a
 plain map and back. Decoding validates everything it reads and raises `MessageError`
@@ -7,7 +7,9 @@ naming the offending field; nothing else escapes `decode`.
 
 from __future__ import annotations
 
+import functools
 import math
+import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, TypeVar
@@ -284,14 +286,14 @@ class Skeleton:
     KEY: ClassVar[str] = "kinect/skeleton"
 
     def to_wire(self) -> dict[str, Any]:
-        return {
-            "user": self.user,
-            "joints": {k: list(v) for k, v in self.joints.items()},
-            "confidence": dict(self.confidence),
-        }
+        # msgpack packs the (x, y, z) tuples as arrays
+        return {"user": self.user, "joints": dict(self.joints), "confidence": dict(self.confidence)}
 
     @classmethod
     def from_wire(cls, m: Mapping[str, Any]) -> Skeleton:
+        fast = _fast_skeleton(m)
+        if fast is not None:
+            return fast
         # a skeleton has 30 values: a field's path is only formatted when its value is bad
         joints: dict[str, tuple[float, float, float]] = {}
         for k, v in _map(_get(m, "joints", ""), "joints").items():
@@ -303,6 +305,32 @@ class Skeleton:
             name = _choice(k, "confidence.<name>", JOINT_NAMES)
             conf[name] = v if _in_range(v, 0.0, 1.0) else _num(v, f"confidence.{name}", 0.0, 1.0)
         return cls(user=_int(_get(m, "user", ""), "user", 0, 1 << 16), joints=joints, confidence=conf)
+
+
+_JOINT_SET = frozenset(JOINT_NAMES)
+
+
+def _fast_skeleton(m: Mapping[str, Any]) -> Skeleton | None:
+    """The well-formed skeleton in one pass with exact types and no formatting; None sends
+    anything else through the full check, which names the bad field."""
+    user, joints_in, conf_in = m.get("user"), m.get("joints"), m.get("confidence")
+    if not (type(user) is int and 0 <= user <= 1 << 16 and type(joints_in) is dict and type(conf_in) is dict
+            and _JOINT_SET.issuperset(joints_in) and _JOINT_SET.issuperset(conf_in)):
+        return None
+    joints = {}
+    b = MAX_COORD
+    for k, v in joints_in.items():
+        if type(v) is not list or len(v) != 3:
+            return None
+        x, y, z = v
+        if not (type(x) is float and type(y) is float and type(z) is float
+                and -b <= x <= b and -b <= y <= b and -b <= z <= b):
+            return None
+        joints[k] = (x, y, z)
+    for c in conf_in.values():
+        if not (type(c) is float and 0.0 <= c <= 1.0):
+            return None
+    return Skeleton(user=user, joints=joints, confidence=conf_in)
 
 
 @dataclass(frozen=True)
@@ -404,12 +432,36 @@ class SceneObject:
         return {"name": self.name, "xy": list(self.xy)}
 
 
+def _mask(v: Any, where: str, shape: tuple[int, int]) -> bytes:
+    """A mask over the cells of a `shape` grid: Gx·Gy bytes, row-major [ix][iy], each 0 or 1."""
+    if not isinstance(v, bytes):
+        raise MessageError(where, f"expected bytes, got {type(v).__name__}")
+    n = shape[0] * shape[1]
+    if len(v) != n:
+        raise MessageError(where, f"expected {n} bytes for the grid {list(shape)}, got {len(v)}")
+    if v.translate(None, b"\x00\x01"):  # what is left once every 0 and 1 is deleted
+        raise MessageError(where, "every byte must be 0 or 1")
+    return v
+
+
+def mask_bytes(mask: np.ndarray) -> bytes:
+    """The wire form of a (Gx, Gy) boolean cell mask: one byte (0 or 1) per cell, row-major."""
+    return np.ascontiguousarray(mask, dtype=bool).astype(np.uint8).tobytes()
+
+
+def mask_array(data: bytes, shape: tuple[int, int]) -> np.ndarray:
+    """The (Gx, Gy) boolean cell mask of its wire form."""
+    return np.frombuffer(data, dtype=np.uint8).reshape(shape).astype(bool)
+
+
 @dataclass(frozen=True)
 class Scene:
     size: tuple[float, float]
     grid: tuple[int, int]
     objects: tuple[SceneObject, ...]
     held: str
+    # the cells the holding arm reaches (`mask_bytes` of its clearance map), None if unknown
+    reachable: bytes | None = None
     KEY: ClassVar[str] = "scene"
 
     def to_wire(self) -> dict[str, Any]:
@@ -417,6 +469,7 @@ class Scene:
             "table": {"size": list(self.size), "grid": list(self.grid)},
             "objects": [o.to_wire() for o in self.objects],
             "held": self.held,
+            "reachable": self.reachable,
         }
 
     @classmethod
@@ -437,11 +490,13 @@ class Scene:
                     xy=_xy(_get(om, "xy", f"objects[{i}]."), f"objects[{i}].xy"),
                 )
             )
+        reachable = m.get("reachable")  # optional: absent = nil
         return cls(
             size=(size[0], size[1]),
             grid=(gx, gy),
             objects=tuple(objects),
             held=_str(_get(m, "held", ""), "held"),
+            reachable=None if reachable is None else _mask(reachable, "reachable", (gx, gy)),
         )
 
 
@@ -615,6 +670,27 @@ class ArmState:
 
 
 @dataclass(frozen=True)
+class ArmClearance:
+    """The arm's clearance map: the cells where the holding arm can hover and place safely.
+    The arm answers it on its `arm/clearance` queryable; it is never published, so it is not
+    one of MESSAGE_TYPES (the keys messages are put on)."""
+
+    shape: tuple[int, int]
+    valid: bytes  # `mask_bytes` of the (Gx, Gy) map: 1 where the arm reaches
+    KEY: ClassVar[str] = "arm/clearance"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"shape": list(self.shape), "valid": self.valid}
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> ArmClearance:
+        gx, gy = _cell(_get(m, "shape", ""), "shape")
+        if gx < 1 or gy < 1 or gx * gy > MAX_CELLS:
+            raise MessageError("shape", f"must be at least 1x1 and at most {MAX_CELLS} cells")
+        return cls(shape=(gx, gy), valid=_mask(_get(m, "valid", ""), "valid", (gx, gy)))
+
+
+@dataclass(frozen=True)
 class Goal:
     """Where the simulated person wants the object, from a step on."""
 
@@ -627,7 +703,7 @@ class Goal:
 
 @dataclass(frozen=True)
 class Scenario:
-    """What the simulated person does in a trial (DESIGN §6): goals, seed, behaviour."""
+    """What the simulated person does in a trial: goals, seed, behaviour."""
 
     goals: tuple[Goal, ...]
     seed: int
@@ -751,11 +827,56 @@ MESSAGE_TYPES: tuple[type[Any], ...] = (
 BY_KEY: dict[str, type[Any]] = {t.KEY: t for t in MESSAGE_TYPES}
 
 
+_F64 = struct.Struct(">d")
+
+
+@functools.lru_cache(maxsize=256)
+def _packed_header_start(src: str, v: int) -> tuple[bytes, bytes]:
+    """The packed header entries around the stamp, which only change with the publisher."""
+    pk = msgpack.Packer(use_bin_type=True)
+    return pk.pack("v") + pk.pack(v) + pk.pack("stamp") + b"\xcb", pk.pack("src") + pk.pack(src) + pk.pack("seq")
+
+
+def _map_header(n: int) -> bytes:
+    return bytes((0x80 | n,)) if n < 16 else b"\xde" + n.to_bytes(2, "big")
+
+
 def encode(msg: Message, header: Header) -> bytes:
+    """One msgpack map: the header's entries first (v, stamp, src, seq; `peek_origin` reads
+    them without unpacking the rest), then the body's."""
     body = msg.to_wire()
-    body.update(header.to_wire())
-    out: bytes = msgpack.packb(body, use_bin_type=True)
-    return out
+    packed = msgpack.packb(body, use_bin_type=True)
+    n = len(body)
+    before, after = _packed_header_start(header.src, header.v)
+    return b"".join((_map_header(n + 4), before, _F64.pack(float(header.stamp)), after,
+                     msgpack.packb(header.seq), packed[1 if n < 16 else 3 :]))
+
+
+_SRC_AT = 1 + len(_packed_header_start("", WIRE_VERSION)[0]) + 8 + 4  # after the map header, v, stamp, "src"
+
+
+def peek_origin(data: bytes) -> tuple[str, int] | None:
+    """The `src` and `seq` of a payload `encode` wrote (header first, a fixmap), read from
+    its first bytes; None for anything else."""
+    if len(data) < _SRC_AT + 6 or not 0x84 <= data[0] <= 0x8F or data[_SRC_AT - 4 : _SRC_AT] != b"\xa3src":
+        return None
+    n = data[_SRC_AT] - 0xA0
+    if not 0 <= n < 32:
+        return None
+    at = _SRC_AT + 1 + n
+    if data[at : at + 4] != b"\xa3seq":
+        return None
+    try:
+        src = data[_SRC_AT + 1 : at].decode()
+    except UnicodeDecodeError:
+        return None
+    kind = data[at + 4]
+    if kind < 0x80:
+        return src, kind
+    width = {0xCC: 1, 0xCD: 2, 0xCE: 4, 0xCF: 8}.get(kind)
+    if width is None or len(data) < at + 5 + width:
+        return None
+    return src, int.from_bytes(data[at + 5 : at + 5 + width], "big")
 
 
 def decode(msg_type: type[M], data: bytes) -> tuple[Header, M]:
@@ -781,11 +902,16 @@ def decode(msg_type: type[M], data: bytes) -> tuple[Header, M]:
 def from_plain(msg_type: type[M], m: Mapping[str, Any]) -> M:
     """Build a message from a JSON-like map (what `placemate pub` reads), validated.
 
-    JSON has no bytes, so a belief's `probs` may be given as a list of numbers.
+    JSON has no bytes, so a belief's `probs` may be given as a list of numbers, and a cell
+    mask (a scene's `reachable`, a clearance map's `valid`) as a list of 0s and 1s.
     """
     if msg_type is Belief and isinstance(m.get("probs"), list):
         probs = [_num(p, f"probs[{i}]", 0.0, 1.0) for i, p in enumerate(_list(m["probs"], "probs", MAX_CELLS))]
         m = {**m, "probs": np.asarray(probs, dtype="<f4").tobytes()}
+    mask_key = {Scene: "reachable", ArmClearance: "valid"}.get(msg_type)
+    if mask_key is not None and isinstance(m.get(mask_key), list):
+        cells = _list(m[mask_key], mask_key, MAX_CELLS)
+        m = {**m, mask_key: bytes(_int(c, f"{mask_key}[{i}]", 0, 1) for i, c in enumerate(cells))}
     try:
         return msg_type.from_wire(m)  # type: ignore[attr-defined, no-any-return]
     except MessageError:
@@ -795,8 +921,13 @@ def from_plain(msg_type: type[M], m: Mapping[str, Any]) -> M:
 
 
 def to_plain(msg: Message) -> dict[str, Any]:
-    """A JSON-ready map of a message (bytes of a belief become a list of floats)."""
+    """A JSON-ready map of a message (bytes of a belief become a list of floats, a cell
+    mask a list of 0s and 1s)."""
     m = msg.to_wire()
     if isinstance(msg, Belief):
         m["probs"] = [float(p) for p in np.frombuffer(msg.probs, dtype="<f4")]
+    if isinstance(msg, Scene) and msg.reachable is not None:
+        m["reachable"] = list(msg.reachable)
+    if isinstance(msg, ArmClearance):
+        m["valid"] = list(msg.valid)
     return m

@@ -20,6 +20,7 @@ import numpy as np
 
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.runtime.config import SceneConfig, TableConfig
+from placemate.runtime.grid import Grid
 
 CACHE_ENV = "PLACEMATE_CACHE"
 # Bump when the model or the validity rule changes in a way the hash cannot see.
@@ -41,20 +42,6 @@ class Clearance:
 def default_cache_dir() -> Path:
     env = os.environ.get(CACHE_ENV)
     return Path(env) if env else Path(".placemate") / "cache"
-
-
-def cell_center(table: TableConfig, cell: tuple[int, int]) -> tuple[float, float]:
-    (tx, ty), (gx, gy) = table.size, table.grid
-    return ((cell[0] + 0.5) * tx / gx, (cell[1] + 0.5) * ty / gy)
-
-
-def cell_of(xy: tuple[float, float], size: tuple[float, float],
-            grid: tuple[int, int]) -> tuple[int, int]:
-    """The grid cell holding xy (clamped to the grid)."""
-    gx, gy = grid
-    ix = min(gx - 1, max(0, int(xy[0] / size[0] * gx)))
-    iy = min(gy - 1, max(0, int(xy[1] / size[1] * gy)))
-    return (ix, iy)
 
 
 def clearance_key(table: TableConfig, scene: SceneConfig, geometry: ArmGeometry) -> str:
@@ -94,7 +81,8 @@ def _compute(world: object, table: TableConfig) -> Clearance:
     from placemate.drivers.arm.sim import BaxterSim
 
     assert isinstance(world, BaxterSim)
-    gx, gy = table.grid
+    grid = Grid(table.size, table.grid)
+    gx, gy = grid.shape
     valid = np.zeros((gx, gy), dtype=bool)
     hover_q = np.full((gx, gy, 7), np.nan)
     release_q = np.full((gx, gy, 7), np.nan)
@@ -102,7 +90,7 @@ def _compute(world: object, table: TableConfig) -> Clearance:
     g = world.geometry
     for ix in range(gx):
         for iy in range(gy):
-            xy = cell_center(table, (ix, iy))
+            xy = grid.center((ix, iy))
             hover = world.solve_ik(g.hover_point(xy), seed=world.home_pose)
             error[ix, iy] = hover.position_error
             if not hover.ok:
@@ -160,21 +148,3 @@ def clearance_map(table: TableConfig, scene: SceneConfig, cache_dir: Path | None
     """(Gx, Gy) bool: the cells the holding arm can hover over and place at safely."""
     return load_or_compute(table, scene, geometry, cache_dir).valid
 
-
-def nearest_valid(valid: np.ndarray, cell: tuple[int, int],
-                  size: tuple[float, float] | None = None) -> tuple[int, int]:
-    """The valid cell nearest to `cell` (itself if valid), by distance between centres in
-    metres when the table's `size` is given, else in cells; ties go to the lower index."""
-    gx, gy = valid.shape
-    ix, iy = cell
-    if not (0 <= ix < gx and 0 <= iy < gy):
-        raise ValueError(f"cell {cell} is outside the {gx} x {gy} grid")
-    if valid[ix, iy]:
-        return (ix, iy)
-    cells = np.argwhere(valid)
-    if len(cells) == 0:
-        raise ValueError("the clearance map has no valid cell: the arm reaches none of the table")
-    sx, sy = (size[0] / gx, size[1] / gy) if size is not None else (1.0, 1.0)
-    d2 = ((cells[:, 0] - ix) * sx) ** 2 + ((cells[:, 1] - iy) * sy) ** 2
-    best = cells[int(np.argmin(d2))]
-    return (int(best[0]), int(best[1]))

@@ -23,12 +23,13 @@ import numpy as np
 import pybullet as pb
 
 from placemate.drivers.arm import PybulletArmConfig
-from placemate.drivers.arm.clearance import Clearance, cell_of, nearest_valid
+from placemate.drivers.arm.clearance import Clearance
 from placemate.drivers.arm.interface import Done, MotionResult
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.drivers.arm.motion import GRIPPER_S, joint_move_time, joint_waypoints
 from placemate.drivers.arm.sim import PHYSICS_DT, BaxterSim, IKResult
 from placemate.runtime.config import SceneConfig, TableConfig
+from placemate.runtime.grid import Grid
 
 CONTROL_DT = PHYSICS_DT
 START_TIMEOUT_S = 60.0
@@ -157,8 +158,8 @@ class PybulletArm:
         """The current pose, home, and the clearance map's solution for the nearest cell."""
         seeds = [self.sim.arm_angles(), self.sim.home_pose]
         if self.clearance is not None and self.clearance.valid.any():
-            cell = cell_of(xy, self.table.size, self.table.grid)
-            near = nearest_valid(self.clearance.valid, cell, self.table.size)
+            grid = Grid(self.table.size, self.table.grid)
+            near = grid.nearest_valid(self.clearance.valid, grid.cell_of(xy))
             solutions = self.clearance.hover_q if which == "hover" else self.clearance.release_q
             seeds.append(solutions[near])
         return seeds

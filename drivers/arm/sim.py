@@ -1,6 +1,6 @@
 """The simulated world in pybullet: the table, the scene's objects, Baxter, the held box.
 
-The world frame is the table frame (DESIGN §3); the robot's base stands at
+The world frame is the table frame (docs/architecture.md, Frames); the robot's base stands at
 `ArmGeometry.base`. The arm is moved kinematically (joint states are set along the
 trajectory); only the released box is simulated dynamically. Shared by the pybullet
 driver and the clearance map so both mean the same thing by "reachable".

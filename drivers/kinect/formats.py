@@ -26,7 +26,7 @@ from placemate.runtime.messages import MessageError, Skeleton
 log = logging.getLogger("placemate.kinect.file")
 FRAME_PERIOD = 1.0 / 30.0  # sources without their own clock run at the Kinect's 30 Hz
 KINECT_V2_JOINTS = 25
-# Kinect v2 joint index for each of DESIGN's (openni_tracker's) joints. openni's neck sits
+# Kinect v2 joint index for each of openni_tracker's joints. openni's neck sits
 # on the shoulder line, which is Kinect v2's SpineShoulder; its torso is SpineMid.
 FROM_KINECT_V2 = {
     "head": 3,

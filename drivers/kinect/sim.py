@@ -1,4 +1,4 @@
-"""The `sim` Kinect: the simulated person's skeleton at the table (DESIGN §6).
+"""The `sim` Kinect: the simulated person's skeleton at the table.
 
 The person stands across the table from the robot, facing it (facing -x in the table frame,
 so the person's right is +y). At rest both arms hang with the forearms a little forward.
@@ -11,9 +11,9 @@ table, as a person re-aims without dropping the arm); the arm returns to rest on
 the person stops pointing (or must switch arms). Joints get sensor noise and are
 delivered in the Kinect frame through the inverse of the configured extrinsic.
 
-The step in force follows the planner: step 0 from the trial's start, step k + 1 after the
-action of step k (the person answers the robot's last action); a place or a stop ends
-the trial and the person rests.
+The step in force follows the trial (`drivers.sim.follower`): step 0 from the trial's
+start, step k + 1 after the action of step k; a place or a stop ends the trial and the
+person rests.
 
 `time_scale` runs the person faster than real time: `rate` frames per simulated second,
 frames stamped in simulated seconds, so the tracker's timing rules see a normal person.
@@ -27,13 +27,15 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from placemate.drivers.kinect import OPENNI_FRAME, KinectFrame, SimKinectConfig
+from placemate.drivers.sim.follower import Cue, TrialFollower
+from placemate.drivers.sim.person import SimulatedPerson
 from placemate.runtime.config import TableConfig
 from placemate.runtime.geometry import Extrinsic, Vec3, elevation_deg, norm, sub
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Action, TrialControl
 
 RAISE_TIME = 0.4  # seconds from rest to a full point, and back
@@ -41,9 +43,6 @@ REAIM_TIME = 0.3  # seconds to swing a raised arm from one aim to the next
 MIN_LIFT = -45.0  # degrees: the person leans until the pointing arm is at least this far up
 MAX_LEAN = 35.0  # degrees
 REST_FOREARM = 15.0  # degrees forward of hanging
-
-if TYPE_CHECKING:
-    from placemate.drivers.sim.person import SimulatedPerson
 
 
 @dataclass(frozen=True)
@@ -172,8 +171,7 @@ class SimKinect:
         self.at = (table.size[0] + config.stand_off, table.size[1] / 2.0)
         self._rng = np.random.default_rng(config.seed)
         self._lock = threading.Lock()
-        self._person: SimulatedPerson | None = None
-        self._trial: int | None = None
+        self._follower = TrialFollower(Grid(table.size, table.grid), self.objects, self, self.log)
         self._wanted: tuple[float, float] | None = None  # what the person points at now
         self._aim: tuple[float, float] | None = None  # what the arm is raised (or swinging) toward
         self._swing_from: tuple[float, float] | None = None  # a re-aim's start (None: not re-aiming)
@@ -185,34 +183,20 @@ class SimKinect:
     # --- what the process adapter feeds in (on the node's loop thread) ---
 
     def on_trial(self, control: TrialControl) -> None:
-        """Like the planner: a stop ends only the trial it names, and a repeated start of
-        the running trial changes nothing (neither may redirect the person mid-trial)."""
         with self._lock:
-            if control.cmd == "stop" and control.trial != self._trial:
-                return
-            if control.cmd == "start" and control.trial == self._trial:
-                return
-            if control.cmd == "stop" or control.scenario is None:
-                if control.cmd == "start":
-                    self.log.warning("trial %d has no scenario: the sim person rests", control.trial)
-                self._person, self._trial, self._wanted = None, None, None
-                return
-            from placemate.drivers.sim.person import SimulatedPerson
-            from placemate.processes.planner.model import Grid
-
-            grid = Grid(self.table.size, self.table.grid)
-            person = SimulatedPerson(control.scenario, self.objects, grid)
-            self._person, self._trial = person, control.trial
-            self._wanted = person.pointing(0)
+            self._follower.on_trial(control)
 
     def on_action(self, action: Action) -> None:
         with self._lock:
-            if self._person is None or action.trial != self._trial:
-                return
-            if action.kind == "place":
-                self._person, self._trial, self._wanted = None, None, None
-                return
-            self._wanted = self._person.pointing(action.step + 1)
+            self._follower.on_action(action)
+
+    # --- the person, rendered (called by the follower, under the lock) ---
+
+    def person_step(self, person: SimulatedPerson, cue: Cue) -> None:
+        self._wanted = person.pointing(cue.step)
+
+    def person_gone(self) -> None:
+        self._wanted = None
 
     @property
     def wanted(self) -> tuple[float, float] | None:

@@ -1,11 +1,12 @@
-"""The simulated person (DESIGN §6): one model shared by the tracking and speech `sim`
-drivers and the in-process evaluator.
+"""The simulated person: one model shared by the tracking and speech `sim` drivers (which
+`drivers.sim.follower` keeps in step with the trial) and the in-process evaluator.
 
-A person is built from a `Scenario` (goals over steps, a seed, behaviour parameters). At each
-step it may point (a target drawn around the goal with the person's own bias, noise and
-outliers), answer the robot's last hover question (with a mishearing rate) and say a
-referring expression (a relation that is true of the goal, or with some rate a false one;
-relative to a scene object, or relative to the held object's position: "a little to the left").
+A person is built from a `Scenario` (goals over steps, a seed, behaviour parameters; drawn by
+`drivers.sim.scenario`). At each step it may point (a target drawn around the goal with the
+person's own bias, noise and outliers), answer the robot's last hover question (with a
+mishearing rate) and say a referring expression (a relation that is true of the goal, or
+with some rate a false one; relative to a scene object, or relative to the held object's
+position: "a little to the left").
 In the complex task the person is hesitant before the goal switch: it points at the first goal
 but neither answers nor refers.
 
@@ -13,8 +14,9 @@ Everything is deterministic for (seed, step), and pointing and speech draw from 
 random streams, so the tracking driver can ask only `pointing(step)`, the speech driver only
 `speech(step, action, held_xy)`, and both agree with `act`.
 
-Directions are the person's (DESIGN §3): left = -y, right = +y, front = +x (closer to the
-person), behind = -x, on = the reference's own cell, near = within one cell of it.
+Directions are the person's (docs/architecture.md, Frames): left = -y, right = +y, front =
++x (closer to the person), behind = -x, on = within half a cell of the reference, near =
+within one cell of it. The person says them in the `PLAIN` phrasebook (`runtime.vocabulary`).
 """
 
 from __future__ import annotations
@@ -27,28 +29,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from placemate.runtime.messages import ROBOT_REF, Goal, Ref, Scenario
-
-Cell = tuple[int, int]
-XY = tuple[float, float]
+from placemate.runtime.grid import XY, Cell, Grid
+from placemate.runtime.messages import DIRECTIONS, ROBOT_REF, Ref, Scenario
+from placemate.runtime.vocabulary import PLAIN, sentence
 
 # Separate random streams per step (the third word of the seed sequence).
 _POINT_STREAM = 1
 _SPEECH_STREAM = 2
-
-
-class GridLike(Protocol):
-    """What the person needs of the planner's `Grid`."""
-
-    @property
-    def size(self) -> tuple[float, float]: ...
-
-    @property
-    def shape(self) -> tuple[int, int]: ...
-
-    def cell_of(self, xy: Sequence[float]) -> Cell: ...
-
-    def center(self, cell: Cell) -> XY: ...
 
 
 class ActionLike(Protocol):
@@ -146,21 +133,6 @@ PERSON_PRESETS: dict[str, dict[str, float]] = {
     "differs": {"point_bias_x": 0.05, "point_sigma": 0.18, "p_misheard": 0.1, "p_wrong_ref": 0.1},
 }
 
-# How the person says each direction about an object, and about the held object ("robot").
-_OBJECT_PHRASE = {
-    "left": "to the left of the {}",
-    "right": "to the right of the {}",
-    "front": "in front of the {}",
-    "behind": "behind the {}",
-    "on": "on the {}",
-    "near": "near the {}",
-}
-_ROBOT_PHRASE = {
-    "left": "a little to the left",
-    "right": "a little to the right",
-    "front": "a little closer to me",
-    "behind": "a little farther from me",
-}
 _OPPOSITE = {"left": "right", "right": "left", "front": "behind", "behind": "front"}
 
 
@@ -183,22 +155,7 @@ def relation_holds(direction: str, goal: Sequence[float], ref: Sequence[float],
         return math.hypot(dx, dy) <= margin
     if direction == "near":
         return math.hypot(dx, dy) <= cell
-    raise ValueError(f"direction: unknown {direction!r}; choose from {', '.join(_OBJECT_PHRASE)}")
-
-
-def ref_phrase(ref: Ref) -> str:
-    """The words for one relation, in the vocabulary of the speech parser."""
-    if ref.ref == ROBOT_REF:
-        return _ROBOT_PHRASE[ref.dir]
-    return _OBJECT_PHRASE[ref.dir].format(ref.ref)
-
-
-def sentence(answer: bool | None, refs: Sequence[Ref]) -> str | None:
-    """What the person says: "yes", "no, a little to the left", "to the left of the spoon"."""
-    parts = [] if answer is None else ["yes" if answer else "no"]
-    if refs:
-        parts.append(" and ".join(ref_phrase(r) for r in refs))
-    return ", ".join(parts) if parts else None
+    raise ValueError(f"direction: unknown {direction!r}; choose from {', '.join(DIRECTIONS)}")
 
 
 @dataclass(frozen=True)
@@ -216,7 +173,7 @@ class SimulatedPerson:
         self,
         scenario: Scenario,
         objects: Mapping[str, Sequence[float]],
-        grid: GridLike,
+        grid: Grid,
         params: PersonParams | None = None,
     ) -> None:
         if not scenario.goals:
@@ -226,7 +183,7 @@ class SimulatedPerson:
         self.grid = grid
         self._goals = sorted(scenario.goals, key=lambda g: g.from_step)
         self._objects = {name: (float(xy[0]), float(xy[1])) for name, xy in objects.items()}
-        self._cell = max(grid.size[0] / grid.shape[0], grid.size[1] / grid.shape[1])
+        self._cell = max(grid.cell_size)
         self._switch_step = self._goals[-1].from_step if len(self._goals) > 1 else 0
 
     def goal(self, step: int) -> XY:
@@ -292,7 +249,7 @@ class SimulatedPerson:
                 refs = self._robot_refs(goal, held_xy, truthful, u_compound)
             if not refs:
                 refs = self._object_refs(goal, truthful, pick_first, pick_second, u_compound)
-        return sentence(answer, refs), answer, refs
+        return sentence(answer, refs, PLAIN), answer, refs
 
     def _robot_refs(self, goal: XY, held: Sequence[float], truthful: bool,
                     u_compound: float) -> tuple[Ref, ...]:
@@ -319,7 +276,7 @@ class SimulatedPerson:
         candidates = [
             Ref(direction, name)
             for name, xy in sorted(self._objects.items())
-            for direction in _OBJECT_PHRASE
+            for direction in DIRECTIONS
             if relation_holds(direction, goal, xy, self._cell) == truthful
         ]
         if not candidates:
@@ -340,47 +297,3 @@ class SimulatedPerson:
         text, answer, refs = self.speech(step, action, held_xy)
         return PersonAct(pointing=self.pointing(step), answer=answer, refs=refs, text=text)
 
-
-def _cell_point(grid: GridLike, cell: Cell, rng: np.random.Generator, jitter: float) -> XY:
-    """A point in a cell: its centre, moved uniformly by up to `jitter` half-cells per axis
-    (1: anywhere in the cell, like tape put down at random)."""
-    tx, ty = grid.size
-    gx, gy = grid.shape
-    u, v = rng.random(2)
-    cx, cy = grid.center(cell)
-    return (cx + jitter * (float(u) - 0.5) * tx / gx, cy + jitter * (float(v) - 0.5) * ty / gy)
-
-
-def make_scenario(
-    task: str,
-    rng: np.random.Generator | int,
-    valid_cells: np.ndarray | None,
-    grid: GridLike,
-    params: PersonParams | None = None,
-    jitter: float = 0.0,
-) -> Scenario:
-    """A trial's scenario: a goal in a cell drawn uniformly from the valid cells (all cells if
-    None), at its centre or with `jitter` anywhere up to the whole cell; for the complex task a
-    second goal in another valid cell from a step drawn uniformly from 3..6."""
-    if not 0.0 <= jitter <= 1.0:
-        raise ValueError(f"jitter: a fraction of the cell in [0, 1], got {jitter}")
-    if task not in ("simple", "complex"):
-        raise ValueError(f"task: unknown {task!r}; choose simple or complex")
-    gen = np.random.default_rng(rng) if isinstance(rng, int) else rng
-    shape = tuple(grid.shape)
-    valid = np.ones(shape, dtype=bool) if valid_cells is None else np.asarray(valid_cells, bool)
-    if valid.shape != shape:
-        raise ValueError(f"valid_cells: shape {valid.shape} does not match the grid {shape}")
-    cells = [(int(ix), int(iy)) for ix, iy in np.argwhere(valid)]
-    needed = 2 if task == "complex" else 1
-    if len(cells) < needed:
-        raise ValueError(f"valid_cells: the {task} task needs {needed} valid cells, "
-                         f"got {len(cells)}")
-    first = cells[int(gen.integers(len(cells)))]
-    goals = [Goal(_cell_point(grid, first, gen, jitter), 0)]
-    if task == "complex":
-        switch = int(gen.integers(3, 7))
-        second = [c for c in cells if c != first][int(gen.integers(len(cells) - 1))]
-        goals.append(Goal(_cell_point(grid, second, gen, jitter), switch))
-    person = (PersonParams() if params is None else params).to_mapping()
-    return Scenario(goals=tuple(goals), seed=int(gen.integers(1 << 32)), person=person)

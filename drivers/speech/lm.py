@@ -1,5 +1,6 @@
 """The recogniser's language model: a small n-gram model over the parser's words and the
-scene's object names, trained on sentences from `processes.speech.phrases`.
+scene's object names, trained on sentences from the `SPOKEN` phrasebook
+(`placemate.runtime.vocabulary`).
 
 Pure (no pocketsphinx): writes ARPA text that pocketsphinx loads. Absolute discounting
 with back-off (Ney et al.), which a few thousand generated sentences are plenty for.
@@ -13,8 +14,8 @@ import re
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 
-from placemate.processes.speech.phrases import JOINERS, NO, OBJECT_TEMPLATES, ROBOT_TEMPLATES, YES, sentence
 from placemate.runtime.messages import ROBOT_REF, Ref
+from placemate.runtime.vocabulary import SPOKEN, sentence
 
 BOS, EOS = "<s>", "</s>"
 
@@ -27,9 +28,7 @@ def spoken_words(text: str) -> list[str]:
 
 def template_words() -> set[str]:
     """Every word the sentence templates say, contractions as spoken."""
-    texts = [*YES, *NO, *JOINERS, *(t for ts in ROBOT_TEMPLATES.values() for t in ts),
-             *(t.format("") for ts in OBJECT_TEMPLATES.values() for t in ts)]
-    return {w for t in texts for w in spoken_words(t)}
+    return {w for t in SPOKEN.texts() for w in spoken_words(t)}
 
 
 def _ngrams(words: Sequence[str], n: int) -> Iterable[tuple[str, ...]]:
@@ -47,15 +46,15 @@ def training_sentences(
     rng = random.Random(seed)
     names = list(objects) + [s for s, target in (synonyms or {}).items() if target != ROBOT_REF]
     canonical = {s: t for s, t in (synonyms or {}).items()}
-    pool = [Ref(d, ROBOT_REF) for d in ROBOT_TEMPLATES] + [
-        Ref(d, o) for d in OBJECT_TEMPLATES for o in names
+    pool = [Ref(d, ROBOT_REF) for d in SPOKEN.robot] + [
+        Ref(d, o) for d in SPOKEN.objects for o in names
     ]
     out: list[list[str]] = []
     while len(out) < n:
         answer = rng.choice([True, False, None])
         k = rng.choice([0, 1, 1, 1, 2, 2, 3]) if answer is not None else rng.choice([1, 1, 2, 3])
         refs = list(dict.fromkeys(rng.sample(pool, k)))
-        text = sentence(answer, [Ref(r.dir, canonical.get(r.ref, r.ref)) for r in refs], rng)
+        text = sentence(answer, [Ref(r.dir, canonical.get(r.ref, r.ref)) for r in refs], SPOKEN, rng)
         if text is None:
             continue
         # synonyms are spoken as themselves: put a synonym back in place of its target

@@ -1,7 +1,7 @@
-"""The `sim` speech driver: the simulated person's replies (DESIGN §6).
+"""The `sim` speech driver: the simulated person's replies.
 
-At a trial's start and after each `planner/action` of step k, the person (drivers/person.py)
-says what it says in step k + 1, `delay` seconds later: a yes/no about a hovered cell and
+At a trial's start and after each `planner/action` of step k (`drivers.sim.follower`), the
+person (`drivers.sim.person`) says what it says in step k + 1, `delay` seconds later: a yes/no about a hovered cell and
 referring expressions. With `audio = false` the sentence is delivered as text; with
 `audio = true` espeak-ng speaks it, noise is added and pocketsphinx recognises it, so the
 planner gets what the recogniser heard, mistakes included.
@@ -16,23 +16,20 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from placemate.drivers.sim.follower import Cue, TrialFollower
+from placemate.drivers.sim.person import SimulatedPerson
 from placemate.drivers.speech import Heard, SceneInfo, SimSpeechConfig, recognizer_config
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Action, TrialControl
-
-if TYPE_CHECKING:
-    from placemate.drivers.sim.person import SimulatedPerson
 
 
 @dataclass(order=True)
 class _Reply:
     due: float
     seq: int
-    trial: int = field(compare=False)
-    step: int = field(compare=False)
-    action: Action | None = field(compare=False)
-    held_xy: tuple[float, float] | None = field(compare=False)
+    cue: Cue = field(compare=False)
 
 
 class SimSpeech:
@@ -52,9 +49,7 @@ class SimSpeech:
             self.recognizer = Recognizer(tuple(self.objects), scene.synonyms,
                                          recognizer_config(config), cache_dir)
         self._lock = threading.Condition()
-        self._person: SimulatedPerson | None = None
-        self._trial: int | None = None
-        self._held: tuple[float, float] | None = None
+        self._follower = TrialFollower(Grid(scene.table.size, scene.table.grid), self.objects, self, log)
         self._queue: list[_Reply] = []
         self._seq = 0
         self._stop = False
@@ -72,44 +67,22 @@ class SimSpeech:
 
     def on_trial(self, control: TrialControl) -> None:
         with self._lock:
-            # Like the planner: a stop ends only the trial it names, and a repeated start
-            # of the running trial changes nothing (neither may redirect the person).
-            repeat = control.cmd == "start" and control.trial == self._trial
-            foreign_stop = control.cmd == "stop" and control.trial != self._trial
-            if repeat or foreign_stop:
-                return
-            self._queue.clear()
-            if control.cmd == "stop" or control.scenario is None:
-                if control.cmd == "start":
-                    self.log.warning("trial %d has no scenario: the sim person is silent", control.trial)
-                self._person, self._trial = None, None
-                return
-            from placemate.drivers.sim.person import SimulatedPerson
-            from placemate.processes.planner.model import Grid
-
-            grid = Grid(self.scene.table.size, self.scene.table.grid)
-            self._person = SimulatedPerson(control.scenario, self.objects, grid)
-            self._trial, self._held = control.trial, None
-            self._schedule(0, None)
+            self._follower.on_trial(control)
 
     def on_action(self, action: Action) -> None:
         with self._lock:
-            if self._person is None or action.trial != self._trial:
-                return
-            if action.kind == "place":
-                self._person, self._trial = None, None
-                self._queue.clear()
-                return
-            if action.kind == "hover" and action.xy is not None:
-                self._held = action.xy
-            self._schedule(action.step + 1, action)
+            self._follower.on_action(action)
 
-    def _schedule(self, step: int, action: Action | None) -> None:
-        assert self._trial is not None
+    # --- the person, rendered (called by the follower, under the lock) ---
+
+    def person_step(self, person: SimulatedPerson, cue: Cue) -> None:
+        """The person replies to the step `delay` seconds from now."""
         self._seq += 1
-        heapq.heappush(self._queue, _Reply(time.monotonic() + self.config.delay, self._seq,
-                                           self._trial, step, action, self._held))
+        heapq.heappush(self._queue, _Reply(time.monotonic() + self.config.delay, self._seq, cue))
         self._lock.notify()
+
+    def person_gone(self) -> None:
+        self._queue.clear()
 
     # --- the driver's thread ---
 
@@ -125,8 +98,9 @@ class SimSpeech:
                     wait = self._queue[0].due - time.monotonic()
                     if wait <= 0:
                         reply = heapq.heappop(self._queue)
-                        if self._person is not None and reply.trial == self._trial:
-                            return reply, self._person
+                        person = self._follower.person
+                        if person is not None and reply.cue.trial == self._follower.trial:
+                            return reply, person
                         continue
                     self._lock.wait(wait)
                 else:
@@ -136,13 +110,14 @@ class SimSpeech:
     def _run(self, on_heard: Callable[[Heard], None]) -> None:
         while (item := self._next()) is not None:
             reply, person = item
-            text, _answer, _refs = person.speech(reply.step, reply.action, reply.held_xy)
+            cue = reply.cue
+            text, _answer, _refs = person.speech(cue.step, cue.action, cue.held_xy)
             if text is None:
                 continue
             self.spoken += 1
             for heard in self.hear(text):
                 with self._lock:
-                    current = self._trial == reply.trial
+                    current = self._follower.trial == cue.trial
                 if current:
                     on_heard(heard)
 

@@ -11,8 +11,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from placemate.drivers.arm.clearance import cell_of, nearest_valid
 from placemate.drivers.arm.interface import MotionResult
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import ArmCommand, ArmState
 
 BUSY = "busy"
@@ -34,17 +34,18 @@ def check_xy(xy: tuple[float, float], size: tuple[float, float]) -> str | None:
 
 def safer_target(xy: tuple[float, float], valid: np.ndarray,
                  size: tuple[float, float]) -> tuple[float, float]:
-    """xy itself if its cell is valid, else the centre of the nearest valid cell."""
-    gx, gy = valid.shape
-    cell = cell_of(xy, size, (gx, gy))
-    near = nearest_valid(valid, cell, size)
+    """xy itself if its cell of the (Gx, Gy) clearance map `valid` is valid, else the centre
+    of the nearest valid cell."""
+    grid = Grid(size, (int(valid.shape[0]), int(valid.shape[1])))
+    cell = grid.cell_of(xy)
+    near = grid.nearest_valid(valid, cell)
     if near == cell:
         return xy
-    return ((near[0] + 0.5) * size[0] / gx, (near[1] + 0.5) * size[1] / gy)
+    return grid.center(near)
 
 
 @dataclass(frozen=True)
-class Decision:
+class CommandVerdict:
     """What to do with a command: start a motion (kind, xy), stop the running one, or
     nothing (the command was rejected or there was nothing to do)."""
 
@@ -137,17 +138,17 @@ class ArmCore:
     def _result(self, cid: int | None, ok: bool, error: str | None) -> None:
         self.last_id, self.last_ok, self.error = cid, ok, error
 
-    def reject(self, cid: int | None, reason: str) -> Decision:
+    def reject(self, cid: int | None, reason: str) -> CommandVerdict:
         self._result(cid, False, reason)
-        return Decision("none")
+        return CommandVerdict("none")
 
-    def command(self, cmd: ArmCommand, holding: bool) -> Decision:
+    def command(self, cmd: ArmCommand, holding: bool) -> CommandVerdict:
         if cmd.kind == "stop":
             # Passed to the driver even when idle: the file driver logs every command.
             self._result(cmd.id, True, None)
-            return Decision("stop")
+            return CommandVerdict("stop")
         if self.busy and cmd.id == self.running_id:
-            return Decision("none")
+            return CommandVerdict("none")
         if self.refusing is not None:
             return self.reject(cmd.id, self.refusing)
         if self.busy:
@@ -155,7 +156,7 @@ class ArmCore:
         record = self.completed.get(cmd.id)
         if record is not None:
             self._report(record)
-            return Decision("none", record.kind)
+            return CommandVerdict("none", record.kind)
         xy = None
         if cmd.kind in ("hover", "place"):
             if cmd.xy is None:
@@ -174,7 +175,7 @@ class ArmCore:
         self._result(cmd.id, True, None)
         if xy is not None:
             self.target = xy
-        return Decision("start", cmd.kind, xy)
+        return CommandVerdict("start", cmd.kind, xy)
 
     def done(self, result: MotionResult) -> Completed | None:
         """The running command's end; returns its record (None if nothing was running)."""

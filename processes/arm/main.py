@@ -1,4 +1,5 @@
-"""The arm process: `arm/command` in, `arm/state` out (20 Hz and on every change).
+"""The arm process: `arm/command` in, `arm/state` out (20 Hz and on every change), and its
+clearance map (the cells the holding arm reaches) answered on the `arm/clearance` queryable.
 
 Commands are decoded here rather than by the node so that a malformed one (a NaN, a
 missing xy) is answered on `arm/state` with the reason, as well as counted as rejected.
@@ -27,10 +28,19 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from placemate.drivers.arm import FileArmConfig, PybulletArmConfig
+from placemate.drivers.arm import FileArmConfig, FrankaArmConfig, PybulletArmConfig
 from placemate.processes.arm.logic import MAX_COMPLETED, ArmCore, Completed
 from placemate.runtime.config import DEPLOY_PATH
-from placemate.runtime.messages import ArmCommand, MessageError, decode
+from placemate.runtime.messages import (
+    MAX_PAYLOAD,
+    ArmClearance,
+    ArmCommand,
+    Header,
+    MessageError,
+    decode,
+    encode,
+    mask_bytes,
+)
 from placemate.runtime.process import Context, ProcessSpec, Stop
 
 if TYPE_CHECKING:
@@ -76,20 +86,24 @@ class ArmOptions:
 
 
 def start(ctx: Context) -> Stop | None:
-    from placemate.drivers.arm import make_arm
-    from placemate.drivers.arm.clearance import load_or_compute
+    from placemate.drivers.arm import load_clearance, make_arm
     from placemate.drivers.arm.kinematics import ArmGeometry
 
     opts: ArmOptions = ctx.options
     geometry = ArmGeometry(base=opts.base, hover_height=opts.hover_height)
     table, scene = ctx.deploy.table, ctx.deploy.scene
-    cache = Path(opts.cache_dir) if opts.cache_dir else ctx.run_dir.parent / "cache"
-    clearance = load_or_compute(table, scene, geometry, cache)
+    cache = Path(opts.cache_dir) if opts.cache_dir else ctx.state_dir / "cache"
+    clearance = load_clearance(ctx.driver, table, scene, geometry, cache)
     ctx.log.info("clearance map: %d of %d cells valid (%.0f%%)", int(clearance.valid.sum()),
                  clearance.valid.size, 100 * clearance.fraction)
+    # The planner asks for it at start-up (it plans only where this arm reaches).
+    gx, gy = clearance.valid.shape
+    clearance_reply = encode(ArmClearance(shape=(gx, gy), valid=mask_bytes(clearance.valid)),
+                             Header(stamp=time.time(), src=ctx.name, seq=0))
+    ctx.node.queryable(ArmClearance.KEY, lambda: clearance_reply)
     arm: Arm = make_arm(ctx.driver, table=table, scene=scene, geometry=geometry,
                         run_dir=ctx.run_dir, clearance=clearance)
-    record_path = ctx.run_dir / COMPLETED_FILE
+    record_path = ctx.state_dir / COMPLETED_FILE  # outlives the run: no command runs twice
     completed = load_completed(record_path, ctx.log)
     if completed:
         ctx.log.info("restarted: %d completed commands on record, the last %d (%s)", len(completed),
@@ -244,6 +258,8 @@ def append_completed(path: Path, record: Completed) -> None:
 def _unpacked(data: bytes) -> dict[str, object]:
     import msgpack
 
+    if len(data) > MAX_PAYLOAD:  # never unpacked: the node rejects these on their length first
+        return {}
     try:
         m = msgpack.unpackb(data, raw=False)
     except Exception:
@@ -261,5 +277,6 @@ def _source(data: bytes) -> str:
     return src if isinstance(src, str) and len(src) <= 64 else "?"
 
 
-SPEC = ProcessSpec(options=ArmOptions, drivers={"pybullet": PybulletArmConfig, "file": FileArmConfig},
+SPEC = ProcessSpec(options=ArmOptions,
+                   drivers={"pybullet": PybulletArmConfig, "file": FileArmConfig, "franka": FrankaArmConfig},
                    start=start)

@@ -1,4 +1,5 @@
-"""Measures of a belief for the display: heat per cell, entropy, confusion degree.
+"""A belief as the display reads it: checked probabilities and the heat per cell (entropy
+and the confusion degree are in `placemate.runtime.belief`).
 
 Heat is measured against the uniform prior: heat = log(n p) / log(n), clipped to
 0..1, so a cell no more likely than under the uniform belief is cold, a certain cell
@@ -13,8 +14,6 @@ import numpy as np
 
 from placemate.runtime.messages import Belief
 
-MAX_DEGREE = 119
-
 
 def heat(probs: np.ndarray) -> np.ndarray:
     """Heat 0..1 per cell: log(n p) / log(n), clipped; a single cell is hot."""
@@ -25,24 +24,6 @@ def heat(probs: np.ndarray) -> np.ndarray:
         h = np.log(np.maximum(probs, 0.0) * n) / math.log(n)
     out: np.ndarray = np.clip(h, 0.0, 1.0).astype(np.float32)
     return out
-
-
-def entropy(probs: np.ndarray) -> float:
-    """Shannon entropy in nats of a distribution (normalised first)."""
-    p = np.asarray(probs, dtype=np.float64).ravel()
-    total = p.sum()
-    if total <= 0 or not math.isfinite(total):
-        raise ValueError("probs: must have a positive finite sum")
-    p = p[p > 0] / total
-    return float(-(p * np.log(p)).sum())
-
-
-def confusion_degree(probs: np.ndarray) -> int:
-    """round(119 H(b) / log n): 119 for a uniform belief, 0 for a certain one."""
-    n = probs.size
-    if n < 2:
-        return 0
-    return max(0, min(MAX_DEGREE, round(MAX_DEGREE * entropy(probs) / math.log(n))))
 
 
 class BeliefError(ValueError):

@@ -1,4 +1,4 @@
-"""`placemate bench display`: belief message in, screen ready to serve out.
+"""`placemate bench face`: belief message in, screen ready to serve out.
 
 Each sample decodes a belief message from its wire bytes, updates the display state,
 draws the screen (layout HF: face and heat map) and encodes the JPEG the web page is
@@ -37,7 +37,7 @@ def _scene(grid: tuple[int, int]) -> Any:
 
 
 def _beliefs(grid: tuple[int, int], count: int) -> list[bytes]:
-    from placemate.processes.face.belief import confusion_degree, entropy
+    from placemate.runtime.belief import confusion_degree, entropy
     from placemate.runtime.messages import Belief, Header, encode
 
     gx, gy = grid
@@ -185,7 +185,7 @@ def measure_delivery(grid: tuple[int, int] = (9, 15)) -> dict[str, float]:
 
 
 def bench() -> dict[str, Any]:
-    print(f"display: belief message -> screen drawn and JPEG-encoded, {SAMPLES} samples per grid")
+    print(f"face: belief message -> screen drawn and JPEG-encoded, {SAMPLES} samples per grid")
     figures: dict[str, dict[str, float]] = {}
     for name, grid in (("9x15", (9, 15)), ("18x30", (18, 30))):
         base = measure(grid, naive=True)
@@ -200,7 +200,7 @@ def bench() -> dict[str, Any]:
     print(f"  MJPEG to one browser-like client at {DELIVERY_HZ:.0f} Hz: delivered {d['delivered']:.0f} of "
           f"{d['pushed']:.0f} screens at {d['fps']:.1f} fps, latency p50 {d['p50_ms']:.2f} ms "
           f"p99 {d['p99_ms']:.2f} ms")
-    return {"display": {
+    return {"face": {
         "fps_9x15": round(figures["9x15"]["fps"], 1),
         "fps_18x30": round(figures["18x30"]["fps"], 1),
         "p99_ms": round(max(figures["9x15"]["p99_ms"], figures["18x30"]["p99_ms"]), 3),

@@ -1,6 +1,6 @@
 """What the display shows, kept from the messages it hears (no bus, no drawing).
 
-The configuration of the running trial decides what is shown (DESIGN §7): `-HF`
+The configuration of the running trial decides what is shown (docs/face.md): `-HF`
 shows the heat map and the face, `-H` the heat map alone, any other configuration no
 belief feedback at all (the neutral face). Before the first trial the display shows
 what `initial` says.
@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from placemate.processes.face.belief import belief_array, confusion_degree
+from placemate.processes.face.belief import belief_array
+from placemate.runtime.belief import confusion_degree
 from placemate.runtime.messages import Action, ArmState, Belief, Scene, TrialControl, TrialEvent
 
 MODES = ("none", "H", "HF")

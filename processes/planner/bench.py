@@ -19,13 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from placemate.drivers.sim.person import PersonParams, SimulatedPerson, make_scenario
+from placemate.drivers.sim.person import PersonParams, SimulatedPerson
+from placemate.drivers.sim.scenario import make_scenario
 from placemate.processes.planner.model import (
     GAMMA,
     REWARD_PLACE_BAD,
     REWARD_PLACE_GOOD,
     REWARD_WAIT,
-    Grid,
     ModelConfig,
     Observation,
     PlacementModel,
@@ -33,6 +33,7 @@ from placemate.processes.planner.model import (
 from placemate.processes.planner.solver import PLACE_MIN, Decision, Solver, SolverConfig
 from placemate.processes.planner.trial import TrialCore
 from placemate.runtime.config import DEFAULT_OBJECTS
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Ref
 
 TABLE = (1.135, 1.88)

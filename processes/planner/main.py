@@ -2,7 +2,8 @@
 
 Subscribes to `gesture/pointing`, `language/expression`, `arm/state`, `trial/control`;
 publishes `planner/belief`, `planner/action`, `arm/command`, `trial/event` and `scene`
-(also answered as a queryable).
+(also answered as a queryable). With `reachable_only` it first asks the arm's
+`arm/clearance` queryable for the cells the arm reaches, until the arm answers.
 
 A trial starts with `trial/control start`: the belief is reset to uniform and the arm is sent
 `home` (it takes a fresh object there). A step's window closes `step_period` seconds after
@@ -23,6 +24,10 @@ When another process of the deploy file comes back during a trial, the planner r
 the trial (its `trial/control` start, then the last action) for it; when the arm comes back,
 the planner resends the command in flight, or puts the object back where the trial assumes
 it (a restarted simulation is at neutral).
+
+This module only wires the logic to the bus: the arm-command protocol is `arm_link.ArmLink`,
+the trial (steps, arm reports, checkpoint contents, resume, preview pacing) is
+`session.TrialSession`; here are the subscriptions, timers, publishing and the checkpoint file.
 """
 
 from __future__ import annotations
@@ -32,43 +37,45 @@ import math
 import time
 from collections import Counter
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from placemate.processes.planner import checkpoint
-from placemate.processes.planner.model import (
-    PROFILES,
-    XY,
-    Grid,
-    ModelConfig,
-    PlacementModel,
-    confusion,
-    entropy,
+from placemate.processes.planner.arm_link import ArmLink, reachable_cells
+from placemate.processes.planner.model import PROFILES, ModelConfig, PlacementModel
+from placemate.processes.planner.session import (
+    PreviewPacer,
+    Setup,
+    TrialSession,
+    action_message,
+    belief_message,
+    held_xy,
 )
 from placemate.processes.planner.solver import Decision, SolverConfig
-from placemate.processes.planner.trial import TrialCore
-from placemate.processes.planner.window import StepWindow
+from placemate.runtime.config import ConfigError
+from placemate.runtime.grid import XY, Grid
 from placemate.runtime.messages import (
-    Action,
-    ArmCommand,
+    ArmClearance,
     ArmState,
-    Belief,
     Expression,
     Header,
+    MessageError,
     Pointing,
     Scene,
     SceneObject,
     TrialControl,
     TrialEvent,
+    decode,
     encode,
+    mask_bytes,
 )
 from placemate.runtime.process import Context, ProcessSpec, Stop
 
-RESEND_PERIOD = 1.0  # s without any arm state mentioning a command before it is sent again
-PREVIEW_MIN_GAP = 0.002  # s: at most one observation-driven preview per this interval
-ARM_AT_TOLERANCE = 0.05  # m: the arm holds the object where the trial assumes it
+ARM_TICK = 0.05  # s between checks of the arm command in flight for its resend and timeout
+CLEARANCE_QUERY_TIMEOUT = 1.0  # s: one query of the arm's clearance map
+CLEARANCE_RETRY = 0.1  # s between queries while the arm does not answer
+CLEARANCE_NOTE_EVERY = 10.0  # s between "still waiting" log lines
 
 
 @dataclass(frozen=True)
@@ -116,51 +123,10 @@ class PlannerOptions:
                             seed=(self.seed + trial) % (1 << 62), place_min=self.place_min)
 
 
-@dataclass
-class ActiveTrial:
-    control: TrialControl  # the trial's start (for the checkpoint and for late joiners)
-    core: TrialCore
-    started: float  # monotonic
-    started_wall: float  # UNIX time, kept across planner restarts
-    window: StepWindow
-    pending: int | None = None  # the arm command id in flight
-    pending_kind: str = ""
-    pending_xy: XY | None = None
-    acked: bool = False  # an arm state has mentioned the pending command
-    window_timer: Any = None
-    arm_timer: Any = None
-    resend_timer: Any = None
-    dirty: bool = True  # the preview needs recomputing
-    check_arm: bool = False  # the arm is back from a restart: check it holds the object where assumed
-
-    @property
-    def trial(self) -> int:
-        return self.control.trial
-
-    @property
-    def config(self) -> str:
-        return self.control.config
-
-
-def belief_message(trial: int, step: int, grid: Grid, b: np.ndarray, committed: bool) -> Belief:
-    i = int(np.argmax(b))
-    return Belief(
-        trial=trial,
-        step=step,
-        shape=grid.shape,
-        probs=b.astype("<f4").tobytes(),
-        argmax=grid.cell(i),
-        p_max=float(min(1.0, b[i])),
-        entropy=entropy(b),
-        confusion=confusion(b),
-        committed=committed,
-    )
-
-
 class Planner:
-    """The bus adapter around `TrialCore`; every method runs on the node's loop."""
+    """The bus adapter around `TrialSession` and `ArmLink`; every method runs on the node's loop."""
 
-    def __init__(self, ctx: Context) -> None:
+    def __init__(self, ctx: Context, valid: np.ndarray | None) -> None:
         self.ctx = ctx
         self.node = ctx.node
         self.log: logging.Logger = ctx.log
@@ -169,43 +135,23 @@ class Planner:
         self.grid = Grid((float(table.size[0]), float(table.size[1])),
                          (int(table.grid[0]), int(table.grid[1])))
         scene = ctx.deploy.scene
-        self.objects: dict[str, XY] = {o.name: (float(o.xy[0]), float(o.xy[1]))
-                                       for o in scene.objects}
-        self.model = PlacementModel(self.grid, self.objects, self.options.model_config())
+        objects: dict[str, XY] = {o.name: (float(o.xy[0]), float(o.xy[1])) for o in scene.objects}
         self.scene = Scene(size=self.grid.size, grid=self.grid.shape,
-                           objects=tuple(SceneObject(n, xy) for n, xy in self.objects.items()),
-                           held=scene.held)
-        self.valid = self.reachable_cells() if self.options.reachable_only else None
-        self.active: ActiveTrial | None = None
+                           objects=tuple(SceneObject(n, xy) for n, xy in objects.items()),
+                           held=scene.held, reachable=None if valid is None else mask_bytes(valid))
+        model = PlacementModel(self.grid, objects, self.options.model_config())
+        self.setup = Setup(model, self.options.solver_config, valid, self.options.pointing_margin,
+                           scene.held, clock=time.monotonic, wall=time.time)
+        self.link = ArmLink(time.monotonic, ArmLink.first_id(time.time()), timeout=self.options.arm_timeout)
+        self.pacer = PreviewPacer(time.monotonic)
+        self.active: TrialSession | None = None
+        self.window_timer: Any = None  # the running trial's step window
         self.arm: ArmState | None = None
-        self.next_id = time.time_ns() // 1_000_000  # unique across planner restarts
         self.ignored: Counter[str] = Counter()
-        self.preview: np.ndarray | None = None
-        self.preview_due = False  # a preview for new observations is posted or scheduled
-        self.preview_at = 0.0  # monotonic time of the last preview published
-        self.last_target: XY | None = None  # the xy of the last hover/place sent
-        self.checkpoint_path = ctx.run_dir / checkpoint.FILE
+        self.checkpoint_path = ctx.state_dir / checkpoint.FILE  # outlives the run: a new supervisor resumes
+        self.checkpoint_fault = ""
         self.gone: dict[str, float] = {}  # deploy processes whose liveliness went: since (monotonic)
         self.resumes = 0
-
-    def reachable_cells(self) -> np.ndarray:
-        """The arm's clearance map, for the arm this deploy file configures (its base and
-        hover height), from the cache the arm process shares."""
-        from placemate.drivers.arm.clearance import clearance_map
-        from placemate.drivers.arm.kinematics import ArmGeometry
-
-        arm = self.ctx.deploy.processes.get("arm")
-        arm_options = arm.options if arm is not None else None
-        geometry = ArmGeometry()
-        cache = self.ctx.run_dir.parent / "cache"
-        if arm_options is not None:
-            geometry = ArmGeometry(base=arm_options.base, hover_height=arm_options.hover_height)
-            if arm_options.cache_dir:
-                cache = Path(arm_options.cache_dir)
-        valid: np.ndarray = clearance_map(self.ctx.deploy.table, self.ctx.deploy.scene, cache,
-                                          geometry=geometry)
-        self.log.info("reachable cells: %d of %d", int(valid.sum()), valid.size)
-        return valid
 
     # --- wiring ---
 
@@ -222,6 +168,7 @@ class Planner:
         n.serve_stats(self.stats)
         n.after(0.0, self.publish_scene)
         n.every(self.options.preview_period, self.publish_preview)
+        n.every(ARM_TICK, self.arm_tick)
 
     def publish_scene(self) -> None:
         self.node.publish(self.scene)
@@ -230,7 +177,8 @@ class Planner:
         """For the `stats/planner` queryable, which zenoh's thread answers: read only."""
         t = self.active
         return {"ignored": dict(list(self.ignored.items())),
-                "trial": None if t is None else t.trial, "resumed": self.resumes}
+                "trial": None if t is None else t.trial, "resumed": self.resumes,
+                "faults": [self.checkpoint_fault] if self.checkpoint_fault else []}
 
     def ignore(self, what: str) -> None:
         if self.ignored[what] == 0:
@@ -243,23 +191,17 @@ class Planner:
         t = self.active
         if t is None:
             self.ignore("pointing outside a trial")
-            return
-        x, y = msg.target
-        m = self.options.pointing_margin
-        if not (-m <= x <= self.grid.size[0] + m and -m <= y <= self.grid.size[1] + m):
+        elif not t.add_pointing(msg.target):
             self.ignore("pointing off the table")
-            return
-        t.window.add_pointing(msg.target)
-        t.dirty = True
-        self.preview_soon()
+        else:
+            self.preview_soon()
 
     def on_expression(self, msg: Expression, header: Header) -> None:
         t = self.active
         if t is None:
             self.ignore("expression outside a trial")
             return
-        t.window.add_expression(msg.affirm, msg.refs)
-        t.dirty = True
+        t.add_expression(msg.affirm, msg.refs)
         self.preview_soon()
 
     def on_control(self, msg: TrialControl, header: Header) -> None:
@@ -277,8 +219,8 @@ class Planner:
         if t is None or t.trial != msg.trial:
             self.ignore("stop for another trial" if t is not None else "stop outside a trial")
             return
-        if t.pending is not None:
-            self.command("stop", None)
+        if self.link.pending is not None:
+            self.node.publish(self.link.stop())
         self.end_trial("aborted", None)
 
     def on_alive(self, process: str, alive: bool) -> None:
@@ -303,195 +245,133 @@ class Planner:
         else:
             self.announce(t)
 
-    def announce(self, t: ActiveTrial) -> None:
+    def announce(self, t: TrialSession) -> None:
         """Tell a process that joined mid-trial (a restarted tracker, speech or display) what
         runs: the trial's start, then the last action (the simulated person acts on both)."""
         self.node.publish(t.control)
         a = t.core.last_action
         if a is not None:
-            self.publish_action(t, t.core.step_index - 1, a)
+            self.publish_action(t, t.step_index - 1, a)
 
-    def arm_back(self, t: ActiveTrial) -> None:
-        """The arm restarted: resend the command in flight (same id: the arm runs it unless it
-        had completed it), or check where it holds the object before the next decision."""
-        if t.pending is not None:
-            self.log.info("resending arm command %d (%s) to the restarted arm", t.pending, t.pending_kind)
-            t.acked = False
-            self.send_pending(t)
-        else:
-            t.check_arm = True
+    def arm_back(self, t: TrialSession) -> None:
+        """The arm restarted: resend the command in flight, or check where it holds the object
+        before the next decision."""
+        if t.arm_restarted():
+            p = self.link.pending
+            assert p is not None
+            self.log.info("resending arm command %d (%s) to the restarted arm", p.id, p.kind)
+            self.node.publish(self.link.send())
 
     def on_arm_state(self, msg: ArmState, header: Header) -> None:
         self.arm = msg
         t = self.active
-        if t is not None and t.check_arm and t.pending is None and not msg.busy:
-            t.check_arm = False
-            self.restore_arm(t, msg)
+        if t is None:
             return
-        if t is None or t.pending is None or msg.last_id != t.pending:
+        back = t.misplaced(msg)
+        if back is not None:
+            self.log.info("the arm is not holding the %s at [%.2f, %.2f] after its restart; hovering "
+                          "there again", self.scene.held, back[0], back[1])
+            self.cancel_window()  # the window's observations are kept
+            t.command("hover", back)
+            self.send_command(t)
             return
-        t.acked = True
-        if msg.busy:
+        done = self.link.on_state(msg)
+        if done is None:
             return
-        kind = t.pending_kind
-        t.pending = None
-        for timer in (t.arm_timer, t.resend_timer):
-            if timer is not None:
-                timer.cancel()
-        if not msg.last_ok:
-            self.log.warning("arm %s failed: %s", kind, msg.error or "no reason given")
-            if kind != "hover":
-                self.end_trial("aborted", None)
-                return
-        if kind == "place":
-            self.end_trial("placed", msg.placed or msg.target or self.last_target)
+        if not done.ok:
+            self.log.warning("arm %s failed: %s", done.command.kind, done.error or "no reason given")
+        end = t.arm_done(done, msg)
+        if end is not None:
+            self.end_trial(end.kind, end.xy)
             return
-        held = self.held_xy(msg)
-        if kind == "hover" and held is not None and msg.target is not None:
-            held = msg.target  # where the arm really hovers, after its safer actions
-        t.core.arm_at(held)
         self.save(t)
         self.open_window()
 
-    def restore_arm(self, t: ActiveTrial, msg: ArmState) -> None:
-        """After an arm restart: if the trial assumes the object held over the table (after a
-        hover) and the arm is not there (a restarted simulation is at neutral), hover there
-        again before the step's window closes; the window's observations are kept."""
-        want = t.core.held_xy
-        if want is None:
-            return
-        at = self.held_xy(msg)
-        if at is not None and math.dist(at, want) <= ARM_AT_TOLERANCE:
-            return
-        self.log.info("the arm is not holding the %s at [%.2f, %.2f] after its restart; hovering "
-                      "there again", self.scene.held, want[0], want[1])
-        if t.window_timer is not None:
-            t.window_timer.cancel()
-            t.window_timer = None
-        self.command("hover", want)
-
-    def held_xy(self, msg: ArmState) -> XY | None:
-        """The held object's table xy, if the arm holds it over the table."""
-        x, y = msg.ee[0], msg.ee[1]
-        if not msg.holding or not (0 <= x <= self.grid.size[0] and 0 <= y <= self.grid.size[1]):
-            return None
-        return (x, y)
+    def arm_tick(self) -> None:
+        """Resend the command in flight while no arm state mentions it; abort on its timeout."""
+        again = self.link.resend_due()
+        if again is not None:
+            self.node.publish(again)
+        lost = self.link.timed_out()
+        if lost is not None:
+            self.log.warning("arm command %d (%s) not done within %.0f s; aborting the trial",
+                             lost.id, lost.kind, self.options.arm_timeout)
+            self.end_trial("aborted", None)
 
     # --- the trial ---
 
     def start_trial(self, msg: TrialControl) -> None:
-        held = None if self.arm is None else self.held_xy(self.arm)
-        core = TrialCore(self.model, self.options.solver_config(msg.trial), msg.config,
-                         self.valid, held)
-        self.active = ActiveTrial(msg, core, time.monotonic(), time.time(), StepWindow())
-        self.preview = core.belief
+        held = None if self.arm is None else held_xy(self.arm, self.grid)
+        t = TrialSession.begin(self.setup, msg, self.link, held)
+        self.active = t
         self.node.publish(self.scene)
         self.node.publish(TrialEvent(trial=msg.trial, kind="started", step=0, xy=None,
                                      duration=0.0))
         self.log.info("trial %d started (%s, %s)", msg.trial, msg.config, msg.task)
-        self.command("home", None)
+        self.send_command(t)
 
     def end_trial(self, kind: str, xy: XY | None) -> None:
         t = self.active
         if t is None:
             return
-        for timer in (t.window_timer, t.arm_timer, t.resend_timer):
-            if timer is not None:
-                timer.cancel()
+        self.cancel_window()
+        self.link.forget()
         self.active = None
-        duration = time.monotonic() - t.started
-        self.node.publish(TrialEvent(trial=t.trial, kind=kind, step=t.core.step_index, xy=xy,
+        duration = t.duration()
+        self.node.publish(TrialEvent(trial=t.trial, kind=kind, step=t.step_index, xy=xy,
                                      duration=duration))
         # After the event: a kill in between resumes a trial whose end the arm's record repeats.
-        checkpoint.clear(self.checkpoint_path)
-        self.log.info("trial %d %s after %d steps, %.1f s", t.trial, kind, t.core.step_index,
-                      duration)
+        self.clear_checkpoint()
+        self.log.info("trial %d %s after %d steps, %.1f s", t.trial, kind, t.step_index, duration)
 
-    def command(self, kind: str, xy: XY | None) -> None:
-        """Send the arm a command: a stop at once; anything else becomes the trial's pending
-        command, checkpointed before it goes out."""
-        t = self.active
-        if t is None or kind == "stop":
-            self.node.publish(ArmCommand(id=self.new_id(), kind=kind, xy=xy))
-            return
-        self.set_pending(t, kind, xy)
+    def send_command(self, t: TrialSession) -> None:
+        """Put the trial's new outstanding arm command, checkpointed before it goes out."""
         self.save(t)
-        self.send_pending(t)
-
-    def new_id(self) -> int:
-        cid = self.next_id
-        self.next_id += 1
-        return cid
-
-    def set_pending(self, t: ActiveTrial, kind: str, xy: XY | None) -> None:
-        t.pending, t.pending_kind, t.pending_xy, t.acked = self.new_id(), kind, xy, False
-        t.check_arm = False  # the new command puts the arm where the trial wants it
-        self.last_target = xy
-
-    def send_pending(self, t: ActiveTrial) -> None:
-        """Put the pending command (again: same id) and (re)arm its timeout and resends."""
-        cid = t.pending
-        assert cid is not None
-        for timer in (t.arm_timer, t.resend_timer):
-            if timer is not None:
-                timer.cancel()
-        self.node.publish(ArmCommand(id=cid, kind=t.pending_kind, xy=t.pending_xy))
-        t.arm_timer = self.node.after(self.options.arm_timeout, lambda: self.arm_timed_out(cid))
-        t.resend_timer = self.node.after(RESEND_PERIOD, lambda: self.resend(cid))
-
-    def resend(self, cid: int) -> None:
-        """Send a command again (same id) while no arm state has mentioned it: a message
-        put before zenoh has routed it to the arm is lost. A duplicate that reaches the arm
-        while it runs the command, or after it completed it, changes nothing."""
-        t = self.active
-        if t is None or t.pending != cid or t.acked:
-            return
-        self.node.publish(ArmCommand(id=cid, kind=t.pending_kind, xy=t.pending_xy))
-        t.resend_timer = self.node.after(RESEND_PERIOD, lambda: self.resend(cid))
-
-    def arm_timed_out(self, cid: int) -> None:
-        t = self.active
-        if t is not None and t.pending == cid:
-            self.log.warning("arm command %d (%s) not done within %.0f s; aborting the trial",
-                             cid, t.pending_kind, self.options.arm_timeout)
-            self.end_trial("aborted", None)
+        self.node.publish(self.link.send())
 
     def open_window(self) -> None:
-        t = self.active
-        if t is not None:
-            t.window_timer = self.node.after(self.options.step_period, self.end_step)
+        if self.active is not None:
+            self.window_timer = self.node.after(self.options.step_period, self.end_step)
+
+    def cancel_window(self) -> None:
+        if self.window_timer is not None:
+            self.window_timer.cancel()
+            self.window_timer = None
 
     def end_step(self) -> None:
         t = self.active
         if t is None:
             return
-        t.window_timer = None
-        obs = t.window.observation()
-        t.window.clear()
-        decision = t.core.step(obs)
-        step = t.core.step_index - 1
-        self.preview = t.core.belief
-        t.dirty = False
-        moves = decision.kind != "wait" and decision.cell is not None
-        if moves and decision.cell is not None:
-            self.set_pending(t, decision.kind, self.grid.center(decision.cell))
+        self.window_timer = None
+        step = t.step()
         self.save(t)  # the committed step, before anyone hears of it
-        self.node.publish(belief_message(t.trial, step, self.grid, t.core.belief, True))
-        self.publish_action(t, step, decision)
-        if moves:
-            self.send_pending(t)
+        self.node.publish(belief_message(t.trial, step.index, self.grid, step.belief, True))
+        self.publish_action(t, step.index, step.decision)
+        if step.moves:
+            self.node.publish(self.link.send())
         else:
             self.open_window()
 
+    def publish_action(self, t: TrialSession, step: int, d: Decision) -> None:
+        self.node.publish(action_message(t.trial, step, self.grid, d, self.scene.held))
+
     # --- the checkpoint ---
 
-    def save(self, t: ActiveTrial) -> None:
-        c = t.core
-        pending = None if t.pending is None else checkpoint.Pending(t.pending, t.pending_kind, t.pending_xy)
-        checkpoint.save(self.checkpoint_path, checkpoint.Checkpoint(
-            control=t.control, started=t.started_wall, step=c.step_index, belief=c.belief,
-            last_action=c.last_action, held_xy=c.held_xy, done=c.done, pending=pending,
-            next_id=self.next_id))
+    def save(self, t: TrialSession) -> None:
+        try:
+            checkpoint.save(self.checkpoint_path, t.checkpoint())
+            self.checkpoint_fault = ""
+        except checkpoint.SaveError as e:  # the trial goes on; only a restart would lose it
+            if str(e) != self.checkpoint_fault:
+                self.log.error("%s; the trial goes on, but a restart cannot resume it", e)
+            self.checkpoint_fault = str(e)
+
+    def clear_checkpoint(self) -> None:
+        try:
+            checkpoint.clear(self.checkpoint_path)
+        except checkpoint.SaveError as e:  # a stale checkpoint is refused by its age on the next start
+            self.log.error("%s", e)
+            self.checkpoint_fault = str(e)
 
     def resume(self) -> None:
         """Go on with the trial of a checkpoint left by this planner before a restart."""
@@ -500,7 +380,7 @@ class Planner:
             cp = checkpoint.load(path, self.grid.shape)
         except checkpoint.CheckpointError as e:
             self.log.warning("not resuming from %s: %s", path, e)
-            checkpoint.clear(path)
+            self.clear_checkpoint()
             return
         if cp is None:
             return
@@ -508,51 +388,35 @@ class Planner:
         if age > self.options.resume_within:
             self.log.info("not resuming trial %d: its checkpoint is %.0f s old (resume_within %.0f s)",
                           cp.control.trial, age, self.options.resume_within)
-            checkpoint.clear(path)
+            self.clear_checkpoint()
             return
-        core = TrialCore(self.model, self.options.solver_config(cp.control.trial), cp.control.config,
-                         self.valid, cp.held_xy)
-        core.belief, core.step_index, core.last_action, core.done = (cp.belief, cp.step,
-                                                                      cp.last_action, cp.done)
-        elapsed = max(0.0, time.time() - cp.started)
-        t = ActiveTrial(cp.control, core, time.monotonic() - elapsed, cp.started, StepWindow())
+        t = TrialSession.resume(self.setup, cp, self.link)
         self.active = t
-        self.preview = core.belief
-        self.next_id = max(self.next_id, cp.next_id)
         self.resumes += 1
-        p = cp.pending
+        p = self.link.pending
         self.log.info("resumed trial %d at step %d from its checkpoint (%.1f s old; %s)", t.trial,
-                      core.step_index, age, "no arm command in flight" if p is None
+                      t.step_index, age, "no arm command in flight" if p is None
                       else f"resending arm command {p.id} ({p.kind})")
         if p is None:
             self.open_window()
-            return
-        t.pending, t.pending_kind, t.pending_xy = p.id, p.kind, p.xy
-        self.last_target = p.xy
-        self.send_pending(t)
+        else:
+            self.node.publish(self.link.send())
 
-    def publish_action(self, t: ActiveTrial, step: int, d: Decision) -> None:
-        xy = None if d.cell is None else self.grid.center(d.cell)
-        held = self.scene.held
-        question = {"hover": f"Should I put the {held} here?",
-                    "wait": f"Where should I put the {held}?"}.get(d.kind)
-        self.node.publish(Action(trial=t.trial, step=step, kind=d.kind, cell=d.cell, xy=xy,
-                                 question=question))
+    # --- previews ---
 
     def preview_soon(self) -> None:
-        """Publish the preview right after the observations already queued on the loop: a
-        burst costs one preview, and at most one per PREVIEW_MIN_GAP however fast they come."""
-        if self.preview_due:
+        """Publish the preview right after the observations already queued on the loop (see
+        `PreviewPacer`)."""
+        wait = self.pacer.request()
+        if wait is None:
             return
-        self.preview_due = True
-        wait = self.preview_at + PREVIEW_MIN_GAP - time.monotonic()
         if wait > 0:
             self.node.after(wait, self.preview_now)
         else:
             self.node.post(self.preview_now)
 
     def preview_now(self) -> None:
-        self.preview_due = False
+        self.pacer.fired()
         self.publish_preview()
 
     def publish_preview(self) -> None:
@@ -560,17 +424,56 @@ class Planner:
         t = self.active
         if t is None:
             return
-        self.preview_at = time.monotonic()
-        if t.dirty or self.preview is None:
-            self.preview = t.core.preview(t.window.observation()) if not t.window.empty \
-                else t.core.belief
-            t.dirty = False
-        self.node.publish(belief_message(t.trial, t.core.step_index, self.grid, self.preview,
-                                         False))
+        self.pacer.published()
+        self.node.publish(belief_message(t.trial, t.step_index, self.grid, t.preview(), False))
+
+
+def wait_for_clearance(ctx: Context) -> np.ndarray | None:
+    """The cells the arm reaches, asked of the arm's `arm/clearance` queryable until a valid
+    answer comes (None if the planner is told to stop meanwhile)."""
+    options: PlannerOptions = ctx.options
+    deploy = ctx.deploy
+    if options.arm_sources and not any(s in deploy.processes for s in options.arm_sources):
+        raise ConfigError("processes.planner.reachable_only",
+                          f"needs the arm's clearance map, but no arm process ({', '.join(options.arm_sources)}) "
+                          "is in the deploy file; add [processes.arm] or set reachable_only = false")
+    shape = (int(deploy.table.grid[0]), int(deploy.table.grid[1]))
+    node, log = ctx.node, ctx.log
+    log.info("waiting for the arm's clearance map (query %s/%s): with reachable_only the planner "
+             "plans only where the arm reaches; reachable_only = false needs no arm", node.ns,
+             ArmClearance.KEY)
+    started = time.monotonic()
+    note_at = started + CLEARANCE_NOTE_EVERY
+    while not node.stopping:
+        for _, data in node.query(ArmClearance.KEY, timeout=CLEARANCE_QUERY_TIMEOUT):
+            try:
+                header, reply = decode(ArmClearance, data)
+            except MessageError as e:
+                node.reject(ArmClearance.KEY, "queryable", str(e))
+                continue
+            try:
+                valid = reachable_cells(header, reply, shape, options.arm_sources)
+            except ValueError as e:
+                node.reject(ArmClearance.KEY, header.src, str(e))
+                continue
+            log.info("reachable cells from %s: %d of %d (after %.1f s)", header.src, int(valid.sum()),
+                     valid.size, time.monotonic() - started)
+            return valid
+        now = time.monotonic()
+        if now >= note_at:
+            log.info("still waiting for the arm's clearance map (%.0f s)", now - started)
+            note_at = now + CLEARANCE_NOTE_EVERY
+        time.sleep(CLEARANCE_RETRY)  # a retry period, not a synchronisation
+    return None
 
 
 def start(ctx: Context) -> Stop | None:
-    planner = Planner(ctx)
+    valid = None
+    if ctx.options.reachable_only:
+        valid = wait_for_clearance(ctx)
+        if valid is None:
+            return None  # stopped while waiting
+    planner = Planner(ctx, valid)
     planner.wire()
     planner.resume()
     return None

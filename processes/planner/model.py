@@ -1,4 +1,4 @@
-"""The placement POMDP (thesis §III, DESIGN §5): grid, belief, transition, observations, rewards.
+"""The placement POMDP (thesis §III): belief, transition, observations, rewards.
 
 Pure numpy, no bus. The hidden variable is the goal cell; a belief is an (n,) float array
 over the cells in row-major order (cell [ix, iy] is index ix*Gy + iy).
@@ -16,16 +16,15 @@ tables over the cells so that whole tree levels can be handled with a few array 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
+from placemate.runtime.grid import XY, Cell, Grid
 from placemate.runtime.messages import DIRECTIONS, ROBOT_REF, Ref
 
-Cell = tuple[int, int]
-XY = tuple[float, float]
 PROFILES = ("calibrated", "paper")
 
 # Rewards (thesis Table II; hovers for horizons above 1 from §III-C).
@@ -35,73 +34,6 @@ REWARD_WAIT = -3.0
 REWARD_HOVER_H1 = (4.0, -2.0)  # (over the goal, elsewhere) for horizon 1
 REWARD_HOVER = (-1.0, -2.0)  # for longer horizons
 GAMMA = 0.9
-CONFUSION_MAX = 119
-
-
-@dataclass(frozen=True)
-class Grid:
-    """The table `size` (Tx, Ty) in metres cut into `shape` (Gx, Gy) cells (DESIGN §3)."""
-
-    size: tuple[float, float]
-    shape: tuple[int, int]
-
-    def __post_init__(self) -> None:
-        if len(self.size) != 2 or not all(math.isfinite(s) and s > 0 for s in self.size):
-            raise ValueError(f"grid size: needs two positive metres (Tx, Ty), got {self.size}")
-        if len(self.shape) != 2 or min(self.shape) < 1:
-            raise ValueError(f"grid shape: needs two cell counts >= 1 (Gx, Gy), got {self.shape}")
-
-    @property
-    def n(self) -> int:
-        return self.shape[0] * self.shape[1]
-
-    @property
-    def cell_size(self) -> tuple[float, float]:
-        return (self.size[0] / self.shape[0], self.size[1] / self.shape[1])
-
-    @property
-    def ade(self) -> float:
-        """The accepted discretization error: half the cell diagonal, the farthest any point
-        of a cell is from its centre (8.89 cm on the thesis's grid, the figure it states;
-        its formula (1) as printed lacks the 1/2)."""
-        dx, dy = self.cell_size
-        return 0.5 * math.hypot(dx, dy)
-
-    @cached_property
-    def centers(self) -> np.ndarray:
-        """(n, 2) cell centres, row-major."""
-        dx, dy = self.cell_size
-        ix, iy = np.meshgrid(np.arange(self.shape[0]), np.arange(self.shape[1]), indexing="ij")
-        out = np.stack([(ix.ravel() + 0.5) * dx, (iy.ravel() + 0.5) * dy], axis=1)
-        out.setflags(write=False)
-        return out
-
-    @cached_property
-    def cells(self) -> np.ndarray:
-        """(n, 2) integer cell coordinates [ix, iy], row-major."""
-        ix, iy = np.meshgrid(np.arange(self.shape[0]), np.arange(self.shape[1]), indexing="ij")
-        out = np.stack([ix.ravel(), iy.ravel()], axis=1)
-        out.setflags(write=False)
-        return out
-
-    def cell_of(self, xy: Sequence[float]) -> Cell:
-        """The cell containing `xy`; points off the table go to the nearest edge cell."""
-        dx, dy = self.cell_size
-        ix = min(max(int(math.floor(xy[0] / dx)), 0), self.shape[0] - 1)
-        iy = min(max(int(math.floor(xy[1] / dy)), 0), self.shape[1] - 1)
-        return (ix, iy)
-
-    def center(self, cell: Cell) -> XY:
-        dx, dy = self.cell_size
-        return ((cell[0] + 0.5) * dx, (cell[1] + 0.5) * dy)
-
-    def index(self, cell: Cell) -> int:
-        if not (0 <= cell[0] < self.shape[0] and 0 <= cell[1] < self.shape[1]):
-            raise ValueError(f"cell {list(cell)} is outside the {self.shape[0]}x{self.shape[1]} grid")
-        return int(cell[0]) * self.shape[1] + int(cell[1])
-
-    def cell(self, index: int) -> Cell:
-        return (int(index) // self.shape[1], int(index) % self.shape[1])
 
 
 @dataclass(frozen=True)
@@ -163,20 +95,6 @@ class Observation:
                 raise ValueError(f"refs[{i}].dir: must be one of {', '.join(DIRECTIONS)}; got {r.dir!r}")
         if self.pointing_frames < 1:
             raise ValueError(f"pointing_frames: must be >= 1, got {self.pointing_frames}")
-
-
-def entropy(b: np.ndarray) -> float:
-    """H(b) in nats (eq. 15)."""
-    p = b[b > 0]
-    return float(-(p * np.log(p)).sum())
-
-
-def confusion(b: np.ndarray) -> int:
-    """The face's confusion degree round(119 H(b) / log n) (eq. 16), 0..119."""
-    n = b.shape[-1]
-    if n < 2:
-        return 0
-    return int(min(CONFUSION_MAX, max(0, round(CONFUSION_MAX * entropy(b) / math.log(n)))))
 
 
 @dataclass
@@ -281,9 +199,8 @@ class PlacementModel:
         """`relation_membership` for m reference points (m, 2) at once: (m, n)."""
         g = self.grid
         if self.config.profile == "paper":
-            dx, dy = g.cell_size
-            rx = np.clip(np.floor(refs[:, :1] / dx), 0, g.shape[0] - 1)
-            ry = np.clip(np.floor(refs[:, 1:] / dy), 0, g.shape[1] - 1)
+            ref_cells = g.cells_of(refs)
+            rx, ry = ref_cells[:, :1], ref_cells[:, 1:]
             ix, iy = g.cells[:, 0][None, :], g.cells[:, 1][None, :]
             if direction not in _HARD_RELATIONS:
                 raise ValueError(f"dir: must be one of {', '.join(DIRECTIONS)}; got {direction!r}")
@@ -424,7 +341,7 @@ _HARD_RELATIONS: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
 
 def _soft_membership(direction: str, centers: np.ndarray, refs: np.ndarray, softness: float,
                      cell_size: tuple[float, float]) -> np.ndarray:
-    """Soft spatial relations (DESIGN §3 directions are the person's: left = -y, right = +y,
+    """Soft spatial relations (directions are the person's: left = -y, right = +y,
     front = +x, behind = -x) of the (n, 2) cell centres to (m, 2) references: (m, n).
     Half-plane boundaries fade over `softness` metres at the reference; `on` is a Gaussian
     of half a cell, `near` one of one cell."""

@@ -1,4 +1,4 @@
-"""Belief sparse sampling over the placement POMDP's belief MDP (thesis §III-C, DESIGN §5).
+"""Belief sparse sampling over the placement POMDP's belief MDP (thesis §III-C, docs/planner.md).
 
 From the current belief, every applicable action is scored to a finite horizon H:
 PLACE is terminal and its expected reward is exact; WAIT and HOVER get their exact expected
@@ -25,10 +25,9 @@ from placemate.processes.planner.model import (
     REWARD_PLACE_BAD,
     REWARD_PLACE_GOOD,
     REWARD_WAIT,
-    XY,
-    Cell,
     PlacementModel,
 )
+from placemate.runtime.grid import XY, Cell
 
 KINDS = ("G", "GY", "GYR")
 PLACE_MIN = {"calibrated": 0.95, "paper": 0.0}

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from placemate.processes.planner.model import XY, Cell, Observation, PlacementModel
+from placemate.processes.planner.model import Observation, PlacementModel
 from placemate.processes.planner.solver import Decision, Solver, SolverConfig
+from placemate.runtime.grid import XY, Cell
 from placemate.runtime.messages import CONFIGS
 
 

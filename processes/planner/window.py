@@ -7,7 +7,8 @@ from __future__ import annotations
 import statistics
 from dataclasses import dataclass, field
 
-from placemate.processes.planner.model import XY, Observation
+from placemate.processes.planner.model import Observation
+from placemate.runtime.grid import XY
 from placemate.runtime.messages import Ref
 
 

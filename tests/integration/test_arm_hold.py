@@ -12,18 +12,18 @@ from pathlib import Path
 
 import pytest
 
-from placemate.drivers.arm.clearance import cell_center
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.processes.arm.logic import ArmCore
 from placemate.runtime.client import Client
 from placemate.runtime.config import BusConfig, TableConfig
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import ArmCommand, ArmState
 from tests.support.harness import Inbox, System
 
 pytestmark = pytest.mark.timeout(90)
 GEOMETRY = ArmGeometry()
 TABLE = TableConfig()
-FAR = cell_center(TABLE, (0, 4))  # a valid cell 4.7 s (modelled) from home at joint_speed 0.3
+FAR = Grid(TABLE.size, TABLE.grid).center((0, 4))  # a valid cell 4.7 s (modelled) from home at joint_speed 0.3
 GONE = "commander gone: planner is not alive"
 DRIVERS = ["pybullet", "file"]
 

@@ -11,16 +11,17 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from placemate.drivers.arm.clearance import cell_center
 from placemate.drivers.arm.file_arm import read_log
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.runtime.config import TableConfig
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import ArmCommand, ArmState
 from tests.support.harness import Inbox, System
 
 pytestmark = pytest.mark.timeout(90)
 GEOMETRY = ArmGeometry()
 TABLE = TableConfig()
+GRID = Grid(TABLE.size, TABLE.grid)
 
 
 def start_arm(system: System, tmp_path: Path, *sets: str, time_scale: float = 5.0) -> Inbox[ArmState]:
@@ -47,7 +48,7 @@ def _answering(cid: int) -> Callable[[ArmState], bool]:
 
 def test_hover_place_safer_and_rejections(system: System, tmp_path: Path) -> None:
     states = start_arm(system, tmp_path)
-    xy = cell_center(TABLE, (2, 8))
+    xy = GRID.center((2, 8))
     mark = len(states)
     system.publish(ArmCommand(1, "hover", xy))
     assert states.get(lambda s: s.busy and s.last_id == 1, start=mark).busy
@@ -93,7 +94,7 @@ def test_hover_place_safer_and_rejections(system: System, tmp_path: Path) -> Non
 def test_stop_halts_within_100ms(system: System, tmp_path: Path) -> None:
     states = start_arm(system, tmp_path, time_scale=1.0)
     mark = len(states)
-    system.publish(ArmCommand(1, "hover", cell_center(TABLE, (3, 6))))
+    system.publish(ArmCommand(1, "hover", GRID.center((3, 6))))
     first = states.get(lambda s: s.busy, start=mark)
     states.get(lambda s: s.busy and s.joints != first.joints, start=mark)  # really moving
     mark = len(states)
@@ -104,12 +105,12 @@ def test_stop_halts_within_100ms(system: System, tmp_path: Path) -> None:
     print(f"\nstop: state idle {took * 1000:.1f} ms after the command")
     assert not halted.last_ok and halted.error == "stopped"
     assert took < 0.1
-    assert math.dist(halted.ee, GEOMETRY.hover_point(cell_center(TABLE, (3, 6)))) > 0.01
+    assert math.dist(halted.ee, GEOMETRY.hover_point(GRID.center((3, 6)))) > 0.01
 
 
 def test_file_driver_by_set(system: System, tmp_path: Path) -> None:
     states = start_arm(system, tmp_path, "processes.arm.driver=file", time_scale=50.0)
-    xy = cell_center(TABLE, (1, 9))
+    xy = GRID.center((1, 9))
     for cid, cmd in enumerate((ArmCommand(1, "hover", xy), ArmCommand(2, "place", xy),
                                ArmCommand(3, "home", None)), start=1):
         mark = len(states)

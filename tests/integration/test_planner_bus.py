@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from placemate.processes.planner.model import Grid
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import (
     Action,
     ArmCommand,

@@ -15,8 +15,8 @@ import pytest
 from placemate.drivers.arm.clearance import clearance_map
 from placemate.processes.planner.checkpoint import FILE as CHECKPOINT
 from placemate.processes.planner.checkpoint import Checkpoint, Pending
-from placemate.processes.planner.model import Grid
 from placemate.runtime.config import SceneConfig, TableConfig
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Action, ArmCommand, ArmState, TrialControl, TrialEvent
 from tests.support.harness import System
 from tests.support.person_client import Person
@@ -53,7 +53,7 @@ def restart(system: System, name: str) -> None:
 
 
 def completed_ids(system: System) -> list[int]:
-    path = system.run_dir / "arm-completed.jsonl"
+    path = system.state_dir / "arm-completed.jsonl"
     return [json.loads(line)["id"] for line in path.read_text().splitlines()]
 
 
@@ -67,7 +67,7 @@ def test_a_restarted_planner_resumes_and_resends_the_command_in_flight(system: S
     system.publish(TrialControl(cmd="start", trial=3, config="GY", task="simple"))
     hover = commands.get(lambda c: c.kind == "hover", timeout=30)
     states.get(lambda s: s.busy and s.last_id == hover.id, timeout=10)
-    assert (system.run_dir / CHECKPOINT).exists()
+    assert (system.state_dir / CHECKPOINT).exists()
     restart(system, "planner")
 
     end = events.get(lambda e: e.trial == 3 and e.kind != "started", timeout=60)
@@ -79,7 +79,7 @@ def test_a_restarted_planner_resumes_and_resends_the_command_in_flight(system: S
     assert sum(c.id == hover.id for c in commands.messages()) >= 2
     ids = completed_ids(system)
     assert len(ids) == len(set(ids)) and hover.id in ids
-    assert not (system.run_dir / CHECKPOINT).exists()  # the trial is over
+    assert not (system.state_dir / CHECKPOINT).exists()  # the trial is over
 
 
 def test_after_an_arm_restart_the_planner_puts_the_object_back_over_the_table(system: System) -> None:
@@ -109,8 +109,8 @@ def test_after_an_arm_restart_the_planner_puts_the_object_back_over_the_table(sy
 def test_an_old_or_broken_checkpoint_is_not_resumed(system: System, kind: str) -> None:
     cp = Checkpoint(TrialControl("start", 9, "GY", "simple"), time.time() - 600, 2,
                     np.full(GRID.n, 1 / GRID.n), None, None, False, Pending(5, "hover", (0.4, 0.9)), 6)
-    system.run_dir.mkdir(parents=True)
-    path = system.run_dir / CHECKPOINT
+    system.state_dir.mkdir(parents=True)
+    path = system.state_dir / CHECKPOINT
     data = cp.to_json()
     if kind == "stale":
         data["written"] = time.time() - 600  # older than resume_within (120 s)

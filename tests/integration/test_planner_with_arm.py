@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from placemate.drivers.arm.clearance import clearance_map
-from placemate.processes.planner.model import Grid
 from placemate.runtime.config import SceneConfig, TableConfig
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Action, ArmCommand, ArmState, TrialControl, TrialEvent
 from tests.support.harness import System
 from tests.support.person_client import Person

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from placemate.processes.face.belief import confusion_degree, entropy
+from placemate.runtime.belief import confusion_degree, entropy
 from placemate.runtime.messages import Belief, Scene, SceneObject
 
 OBJECTS = (("bowl", (0.30, 0.45)), ("fork", (0.55, 0.95)), ("spoon", (0.80, 1.45)),

@@ -122,6 +122,7 @@ class System:
         self.node: Node | None = None
         self.client: Client | None = None
         self.run_dir = tmp / "run"
+        self.state_dir = tmp / "state"
         self.supervised = False
 
     def write(self) -> Path:
@@ -147,7 +148,8 @@ class System:
 
     def start(self, name: str, *sets: str) -> subprocess.Popen[bytes]:
         """Start one process directly (no supervisor); the test's node is the router."""
-        args = ["run", name, "--deploy", str(self.path), "--run-dir", str(self.run_dir)]
+        args = ["run", name, "--deploy", str(self.path), "--run-dir", str(self.run_dir),
+                "--state-dir", str(self.state_dir)]
         for s in sets:
             args += ["--set", s]
         return self._spawn(name, args)
@@ -155,7 +157,7 @@ class System:
     def up(self, *sets: str) -> subprocess.Popen[bytes]:
         """Start the supervisor; it hosts the router and the test's node joins as a peer."""
         self.supervised = True
-        args = ["up", str(self.path), "--run-dir", str(self.run_dir)]
+        args = ["up", str(self.path), "--run-dir", str(self.run_dir), "--state-dir", str(self.state_dir)]
         for s in sets:
             args += ["--set", s]
         return self._spawn("supervisor", args)

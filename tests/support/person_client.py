@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 
-from placemate.processes.planner.model import Grid
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Action, Expression, Header, Pointing
 from tests.support.harness import System
 

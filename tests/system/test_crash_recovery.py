@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from placemate.drivers.arm.clearance import clearance_map
-from placemate.processes.planner.model import Grid
 from placemate.runtime.config import ObjectConfig, SceneConfig, TableConfig
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import (
     Action,
     ArmCommand,
@@ -189,7 +189,7 @@ def test_a_trial_survives_a_kill(robot: tuple[System, Liveliness, list[tuple[int
         assert any(a.trial == trial and a.step > step for a in actions.messages())
     if killed == "arm":
         # No command ran twice: each id is on the arm's record of completed commands once.
-        ids = completed_ids(system.run_dir / "arm-completed.jsonl")
+        ids = completed_ids(system.state_dir / "arm-completed.jsonl")
         assert len(ids) == len(set(ids)), ids
 
 

@@ -182,7 +182,7 @@ def test_trials_succeed_while_every_key_is_fuzzed(system: System) -> None:
 def test_the_sim_person_keeps_its_trial_through_foreign_stops_and_repeated_starts() -> None:
     from placemate.drivers.kinect.sim import SimKinect
     from placemate.drivers.sim.person import SimulatedPerson
-    from placemate.processes.planner.model import Grid
+    from placemate.runtime.grid import Grid
 
     table = TableConfig()
     objects = {"bowl": (0.3, 0.45)}
@@ -259,14 +259,14 @@ def test_the_sim_speaker_keeps_its_trial_through_foreign_stops_and_repeated_star
     person = PersonParams(p_answer=1.0).to_mapping()
     driver.on_trial(TrialControl("start", 4, "GY", "simple",
                                  Scenario(goals=(Goal((0.4, 0.6), 0),), seed=1, person=person)))
-    speaking = driver._person
+    speaking = driver._follower.person
     assert speaking is not None
     driver.on_trial(TrialControl("stop", 1_000_000, "GY", "simple"))
     driver.on_trial(TrialControl("start", 4, "GY", "simple",
                                  Scenario(goals=(Goal((0.9, 1.7), 0),), seed=2, person=person)))
-    assert driver._person is speaking
+    assert driver._follower.person is speaking
     driver.on_trial(TrialControl("stop", 4, "GY", "simple"))
-    assert driver._person is None
+    assert driver._follower.person is None
 
 
 @pytest.mark.timeout(90)

@@ -111,7 +111,8 @@ def test_trial_and_record_commands_against_a_running_system(system: System, tmp_
     with open(mcap, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
-    assert {c.message_encoding for c in summary.channels.values()} == {"msgpack"}
+    # the msgpack channels, and the Foxglove channels beside them (docs/foxglove.md)
+    assert {c.message_encoding for c in summary.channels.values()} == {"msgpack", "protobuf", "json"}
     events = [json.loads(line) for line in lines.read_text().splitlines()]
     placed = [e for e in events if e["topic"] == "trial/event" and e["message"]["kind"] == "placed"]
     assert len(placed) == 1 and placed[0]["message"]["src"] == "planner"

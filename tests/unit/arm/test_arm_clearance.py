@@ -9,16 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from placemate.drivers.arm.clearance import (
-    cell_center,
-    clearance_key,
-    clearance_map,
-    compute_clearance,
-    load_or_compute,
-    nearest_valid,
-)
+from placemate.drivers.arm.clearance import clearance_key, clearance_map, compute_clearance, load_or_compute
 from placemate.drivers.arm.kinematics import LOWER, UPPER, ArmGeometry, endpoint_transform
 from placemate.runtime.config import ObjectConfig, SceneConfig, TableConfig
+from placemate.runtime.grid import Grid
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -33,6 +27,7 @@ def test_every_cell_is_reached_within_1cm_or_mapped_to_a_valid_one(default_map: 
 
     assert isinstance(default_map, Clearance)
     table, g = TableConfig(), ArmGeometry()
+    grid = Grid(table.size, table.grid)
     valid = default_map.valid
     assert valid.shape == table.grid
     n_valid = int(valid.sum())
@@ -41,7 +36,7 @@ def test_every_cell_is_reached_within_1cm_or_mapped_to_a_valid_one(default_map: 
     base = np.array(g.base)
     for ix, iy in np.ndindex(*valid.shape):
         if valid[ix, iy]:
-            xy = cell_center(table, (ix, iy))
+            xy = grid.center((ix, iy))
             for q, point in ((default_map.hover_q[ix, iy], g.hover_point(xy)),
                              (default_map.release_q[ix, iy], g.release_point(xy))):
                 assert np.all(q >= LOWER) and np.all(q <= UPPER)
@@ -49,7 +44,7 @@ def test_every_cell_is_reached_within_1cm_or_mapped_to_a_valid_one(default_map: 
                 reached = endpoint_transform("left", q)[:3, 3] + base
                 assert np.linalg.norm(reached - np.array(point)) <= 0.01
         else:
-            near = nearest_valid(valid, (ix, iy), table.size)
+            near = grid.nearest_valid(valid, (ix, iy))
             assert valid[near]
 
 
@@ -60,8 +55,7 @@ def test_cells_under_objects_are_invalid(default_map: object) -> None:
     table = TableConfig()
     # The cup stands in the reachable part of the table: its cell must be excluded.
     cup = next(o for o in SceneConfig().objects if o.name == "cup")
-    gx, gy = table.grid
-    cell = (int(cup.xy[0] / table.size[0] * gx), int(cup.xy[1] / table.size[1] * gy))
+    cell = Grid(table.size, table.grid).cell_of(cup.xy)
     assert not default_map.valid[cell]
     empty = compute_clearance(table, SceneConfig(objects=()))
     assert empty.valid[cell]

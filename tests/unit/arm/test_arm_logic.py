@@ -11,7 +11,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from placemate.drivers.arm.clearance import nearest_valid
 from placemate.drivers.arm.interface import MotionResult
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.drivers.arm.motion import (
@@ -96,18 +95,6 @@ def test_safer_actions_move_the_target_to_the_nearest_valid_cell() -> None:
     # A target inside a valid cell is used as it is.
     inside = (0.30, 1.30)
     assert safer_target(inside, valid, SIZE) == inside
-
-
-def test_nearest_valid() -> None:
-    valid = np.zeros((9, 15), dtype=bool)
-    valid[3, 3] = valid[3, 9] = True
-    assert nearest_valid(valid, (3, 5)) == (3, 3)
-    assert nearest_valid(valid, (3, 7)) == (3, 9)
-    assert nearest_valid(valid, (3, 9)) == (3, 9)
-    with pytest.raises(ValueError, match="outside"):
-        nearest_valid(valid, (9, 0))
-    with pytest.raises(ValueError, match="no valid cell"):
-        nearest_valid(np.zeros((2, 2), dtype=bool), (0, 0))
 
 
 def test_state_carries_target_and_placed() -> None:

@@ -13,13 +13,15 @@ import numpy as np
 import pytest
 
 from placemate.drivers.arm import PybulletArmConfig, make_arm
-from placemate.drivers.arm.clearance import Clearance, cell_center, compute_clearance
+from placemate.drivers.arm.clearance import Clearance, compute_clearance
 from placemate.drivers.arm.interface import Arm, MotionResult
 from placemate.drivers.arm.kinematics import LOWER, UPPER, ArmGeometry
 from placemate.runtime.config import SceneConfig, TableConfig
+from placemate.runtime.grid import Grid
 
 pytestmark = pytest.mark.timeout(60)
 TABLE, SCENE, GEOMETRY = TableConfig(), SceneConfig(), ArmGeometry()
+GRID = Grid(TABLE.size, TABLE.grid)
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +62,7 @@ def test_hover_then_place_puts_the_box_within_2cm(fast_arm: Arm, clearance: Clea
     rng = np.random.default_rng(7)
     picked = [cells[i] for i in rng.choice(len(cells), size=4, replace=False)]
     for cell in picked:
-        xy = cell_center(TABLE, cell)
+        xy = GRID.center(cell)
         fast_arm.hover(xy, done)
         _, hovered = done.next()
         assert hovered.ok, hovered.error
@@ -105,7 +107,7 @@ def test_stop_halts_a_running_motion_within_100ms(clearance: Clearance) -> None:
     try:
         done = Results()
         start = arm.joint_angles()
-        far = cell_center(TABLE, (3, 7))
+        far = GRID.center((3, 7))
         arm.hover(far, done)
         with pytest.raises(queue.Empty):  # a 1-2 s motion at real time: still running
             done.next(timeout=0.3)
@@ -133,7 +135,7 @@ def test_motions_are_paced_to_time_scale(clearance: Clearance) -> None:
     try:
         done = Results()
         started = time.monotonic()
-        arm.hover(cell_center(TABLE, (2, 7)), done)
+        arm.hover(GRID.center((2, 7)), done)
         finished, r = done.next()
         assert r.ok and r.duration > 0.5
         # Never faster than time_scale x real time (slower only if the machine is busy).

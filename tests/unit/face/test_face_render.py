@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from placemate.faces.draw import BACKGROUND
-from placemate.processes.face.belief import BeliefError, belief_array, confusion_degree, entropy, heat
+from placemate.processes.face.belief import BeliefError, belief_array, heat
 from placemate.processes.face.compose import FACE_PANEL_W, SCREEN, Composer
 from placemate.processes.face.heatmap import HeatMap, table_view
 from placemate.processes.face.state import DisplayState, mode_of
+from placemate.runtime.belief import confusion_degree, entropy
 from placemate.runtime.messages import Belief, TrialControl, TrialEvent
 from tests.support.beliefs import OBJECTS, belief_msg, hottest_box, inside, peaked, scene
 

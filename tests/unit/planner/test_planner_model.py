@@ -1,5 +1,5 @@
 """The placement model's belief update against hand computations, per observation kind and
-likelihood profile; the `paper` profile's flaw; entropy and confusion."""
+likelihood profile; the `paper` profile's flaw."""
 
 from __future__ import annotations
 
@@ -10,14 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from placemate.processes.planner.model import (
-    Grid,
-    ModelConfig,
-    Observation,
-    PlacementModel,
-    confusion,
-    entropy,
-)
+from placemate.processes.planner.model import ModelConfig, Observation, PlacementModel
+from placemate.runtime.belief import confusion_degree
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import DIRECTIONS, Ref
 
 pytestmark = pytest.mark.timeout(30)
@@ -43,19 +38,6 @@ def predicted(b: np.ndarray, k: float = 0.995) -> list[float]:
 def normalised(values: list[float]) -> np.ndarray:
     total = sum(values)
     return np.array([v / total for v in values])
-
-
-def test_grid_geometry() -> None:
-    assert GRID.n == 6
-    assert np.allclose(GRID.centers, CENTERS)
-    assert GRID.cell_of((0.25, 0.41)) == (1, 2)
-    assert GRID.cell_of((-1.0, 9.0)) == (0, 2)  # clamped to the nearest edge cell
-    assert GRID.index((1, 2)) == 5 and GRID.cell(5) == (1, 2)
-    assert GRID.center((1, 0)) == pytest.approx((0.3, 0.1))
-    thesis = Grid((1.135, 1.88), (9, 15))
-    assert thesis.ade == pytest.approx(0.0889, abs=2e-4)
-    with pytest.raises(ValueError, match="outside"):
-        GRID.index((2, 0))
 
 
 def test_transition_alone() -> None:
@@ -170,8 +152,8 @@ def test_all_kinds_multiply() -> None:
 
 
 def test_paper_profile_flaw_no_raises_the_rejected_cell() -> None:
-    # DESIGN §5: with n > 100 cells, eq. 7 gives the rejected cell 0.01 but every other
-    # cell 0.99 / (n - 1) < 0.01, so "no" raises the very cell the person rejected.
+    # The printed eq. 7's flaw (docs/planner.md): with n > 100 cells it gives the rejected cell 0.01 but every
+    # other cell 0.99 / (n - 1) < 0.01, so "no" raises the very cell the person rejected.
     grid = Grid((1.135, 1.88), (9, 15))
     hovered = (4, 7)
     h = grid.index(hovered)
@@ -194,17 +176,6 @@ def test_paper_profile_one_phrase_all_but_decides() -> None:
     fork = grid.index(grid.cell_of(objects["fork"]))
     assert paper.update(paper.uniform(), obs, None, None)[fork] > 0.98
     assert calibrated.update(calibrated.uniform(), obs, None, None)[fork] < 0.2
-
-
-def test_entropy_and_confusion() -> None:
-    m = model("calibrated")
-    assert entropy(m.uniform()) == pytest.approx(math.log(6))
-    assert confusion(m.uniform()) == 119
-    one_hot = np.zeros(6)
-    one_hot[2] = 1.0
-    assert entropy(one_hot) == 0.0 and confusion(one_hot) == 0
-    half = np.array([0.5, 0.5, 0, 0, 0, 0])
-    assert confusion(half) == round(119 * math.log(2) / math.log(6))
 
 
 def test_bad_input_is_named() -> None:
@@ -284,4 +255,4 @@ def test_every_update_is_a_distribution(profile: str, weights: list[float],
     out = m.update(np.array(weights), obs, hovered, held)
     assert out.shape == (N,) and np.all(np.isfinite(out)) and np.all(out >= 0)
     assert out.sum() == pytest.approx(1.0)
-    assert 0 <= confusion(out) <= 119
+    assert 0 <= confusion_degree(out) <= 119

@@ -10,9 +10,10 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from placemate.processes.planner.model import Grid, ModelConfig, Observation, PlacementModel
+from placemate.processes.planner.model import ModelConfig, Observation, PlacementModel
 from placemate.processes.planner.solver import Decision, Solver, SolverConfig
 from placemate.processes.planner.trial import TrialCore, kinds_of
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Ref
 
 pytestmark = pytest.mark.timeout(60)

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from placemate.processes.planner.model import Grid, ModelConfig, PlacementModel
+from placemate.processes.planner.model import ModelConfig, PlacementModel
 from placemate.processes.planner.window import StepWindow
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Ref
 
 pytestmark = pytest.mark.timeout(30)

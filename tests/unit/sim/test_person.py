@@ -7,17 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from placemate.drivers.sim.person import (
-    PERSON_PRESETS,
-    PersonParams,
-    SimulatedPerson,
-    make_scenario,
-    relation_holds,
-    sentence,
-)
-from placemate.processes.planner.model import Grid
+from placemate.drivers.sim.person import PERSON_PRESETS, PersonParams, SimulatedPerson, relation_holds
+from placemate.drivers.sim.scenario import make_scenario
 from placemate.processes.speech.parser import parse
 from placemate.runtime.config import DEFAULT_OBJECTS
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import ROBOT_REF, Action, Goal, Ref, Scenario
 
 pytestmark = pytest.mark.timeout(30)
@@ -209,28 +203,3 @@ def test_every_sentence_parses_to_what_the_person_means() -> None:
                 continue
             expression = parse(text, names)
             assert (expression.affirm, expression.refs) == (answer, refs), text
-    assert sentence(None, ()) is None
-
-
-def test_make_scenario_draws_valid_goals() -> None:
-    valid = np.zeros((9, 15), dtype=bool)
-    valid[2:4, 5:7] = True
-    switches = set()
-    for seed in range(200):
-        sc = make_scenario("complex", seed, valid, GRID, PersonParams())
-        assert len(sc.goals) == 2 and sc.goals[0].from_step == 0
-        cells = [GRID.cell_of(g.xy) for g in sc.goals]
-        assert all(valid[c] for c in cells) and cells[0] != cells[1]
-        switches.add(sc.goals[1].from_step)
-        assert PersonParams.from_mapping(sc.person) == PersonParams()
-    assert switches == {3, 4, 5, 6}
-    simple = make_scenario("simple", np.random.default_rng(3), None, GRID)
-    assert len(simple.goals) == 1
-    one = np.zeros((9, 15), dtype=bool)
-    one[0, 0] = True
-    with pytest.raises(ValueError, match="needs 2 valid cells"):
-        make_scenario("complex", 0, one, GRID)
-    with pytest.raises(ValueError, match="does not match"):
-        make_scenario("simple", 0, valid[:, :3], GRID)
-    with pytest.raises(ValueError, match="task"):
-        make_scenario("hard", 0, None, GRID)

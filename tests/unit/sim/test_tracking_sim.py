@@ -9,9 +9,9 @@ import pytest
 from placemate.drivers.kinect import SimKinectConfig, make_kinect
 from placemate.drivers.kinect.sim import REAIM_TIME, Body, SimKinect, pointing_pose, rest_pose
 from placemate.drivers.sim.person import PersonParams, SimulatedPerson
-from placemate.processes.planner.model import Grid
 from placemate.processes.tracking.pointing import PointingTracker, TrackingOptions
 from placemate.runtime.config import DEFAULT_OBJECTS, TableConfig
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Action, Goal, Scenario, TrialControl
 
 pytestmark = pytest.mark.timeout(30)
