@@ -1,17 +1,26 @@
 """`placemate bench bus`: round-trip latency and throughput between two processes, for the
 typed node (codec, validation, loop thread) beside raw zenoh (bytes in callbacks), both
-measured in the same run over the same loopback router."""
+measured in the same run over the same loopback router.
+
+Beside them, the other ways of getting samples to a loop thread that were measured for the
+node (issue 20), with the same codec and handlers: `queue`, the node before (a callback on
+zenoh's receiving thread per key puts each payload on a bounded SimpleQueue the loop waits
+on) and `fifo`, one wildcard subscriber into zenoh's FifoChannel (like the node's
+RingChannel, but a full channel blocks zenoh's receiving thread instead of dropping).
+"""
 
 from __future__ import annotations
 
 import argparse
 import os
+import queue
 import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -19,7 +28,7 @@ import zenoh
 
 from placemate.runtime.bus import open_session
 from placemate.runtime.config import BusConfig
-from placemate.runtime.messages import JOINT_NAMES, ArmCommand, Header, Skeleton, encode
+from placemate.runtime.messages import JOINT_NAMES, ArmCommand, Header, Skeleton, decode, encode
 from placemate.runtime.node import Node
 
 ROUND_TRIPS = 3000
@@ -28,6 +37,97 @@ WARMUP = 20
 BURST = 20000
 WINDOW = 1000  # skeletons in flight before waiting for the receiver's count
 NS = "placemate/bench"
+DESIGNS = ("typed", "queue", "fifo")  # typed: the node as it is
+
+
+class QueueLoop:
+    """The node's previous hand-off: per key a callback on zenoh's receiving thread that
+    puts the payload on a SimpleQueue; the loop thread takes it, decodes and dispatches."""
+
+    def __init__(self, name: str, bus: BusConfig) -> None:
+        self.name = name
+        self.session = open_session(bus)
+        self.events: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
+        self.seq = 0
+        self.pubs: dict[str, Any] = {}
+        self.subs: list[Any] = []
+
+    def subscribe(self, msg_type: type[Any], handler: Callable[[Any, Header], None], *, suffix: str) -> None:
+        def deliver(data: bytes) -> None:
+            header, msg = decode(msg_type, data)
+            handler(msg, header)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            data = sample.payload.to_bytes()
+            self.events.put(lambda: deliver(data))
+
+        self.subs.append(self.session.declare_subscriber(f"{NS}/{suffix}",
+                                                         zenoh.handlers.Callback(on_sample, indirect=False)))
+
+    def publish(self, msg: Any, *, suffix: str) -> None:
+        pub = self.pubs.get(suffix)
+        if pub is None:
+            pub = self.pubs[suffix] = self.session.declare_publisher(
+                f"{NS}/{suffix}", express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+        self.seq += 1
+        pub.put(encode(msg, Header(time.time(), self.name, self.seq)))
+
+    def run(self) -> None:
+        while (fn := self.events.get()) is not None:
+            fn()
+
+    def stop(self) -> None:
+        self.events.put(None)
+
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.undeclare()
+        self.session.close()
+
+
+class FifoLoop(QueueLoop):
+    """One wildcard subscriber (over the design's keys) into zenoh's FifoChannel; the loop thread
+    blocks on it and dispatches by a table of keys."""
+
+    def __init__(self, name: str, bus: BusConfig) -> None:
+        super().__init__(name, bus)
+        self.table: dict[str, Callable[[bytes], None]] = {}
+        # its own keys only: the other designs' bursts must not fill it while they run
+        self.channel = self.session.declare_subscriber(f"{NS}/fifo/**", zenoh.handlers.FifoChannel(4096))
+        self.stop_pub = self.session.declare_publisher(f"{NS}/fifo/_stop/{name}",
+                                                       allowed_destination=zenoh.Locality.SESSION_LOCAL)
+        self.stopping = False
+
+    def subscribe(self, msg_type: type[Any], handler: Callable[[Any, Header], None], *, suffix: str) -> None:
+        def deliver(data: bytes) -> None:
+            header, msg = decode(msg_type, data)
+            handler(msg, header)
+
+        self.table[f"{NS}/{suffix}"] = deliver
+
+    def run(self) -> None:
+        recv = self.channel.handler.recv
+        while not self.stopping:
+            sample = recv()
+            deliver = self.table.get(str(sample.key_expr))
+            if deliver is not None:
+                deliver(sample.payload.to_bytes())
+
+    def stop(self) -> None:
+        self.stopping = True
+        self.stop_pub.put(b"")
+
+    def close(self) -> None:
+        self.channel.undeclare()
+        super().close()
+
+
+def make_loop(design: str, name: str, bus: BusConfig) -> Any:
+    if design == "queue":
+        return QueueLoop(name, bus)
+    if design == "fifo":
+        return FifoLoop(name, bus)
+    return Node(name, NS, bus)
 
 
 def _free_port() -> int:
@@ -43,12 +143,12 @@ def skeleton() -> Skeleton:
     return Skeleton(user=1, joints=joints, confidence=dict.fromkeys(JOINT_NAMES, 1.0))
 
 
-def serve(port: int, raw: bool) -> None:
+def serve(port: int, design: str) -> None:
     """The far side: echo pings, count a burst and say when all of it arrived."""
     bus = BusConfig(connect=(f"tcp/127.0.0.1:{port}",))
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    if raw:
+    if design == "raw":
         session = open_session(bus)
         pong = session.declare_publisher(f"{NS}/raw/pong", express=True,
                                          congestion_control=zenoh.CongestionControl.BLOCK)
@@ -70,22 +170,22 @@ def serve(port: int, raw: bool) -> None:
             sub.undeclare()
         session.close()
         return
-    node = Node("echo", NS, bus)
+    node = make_loop(design, "echo", bus)
     received = [0]
 
     def on_skeleton(msg: Skeleton, header: Header) -> None:
         if msg.user == 0:  # the end of a burst, on its own key so that it comes last
-            node.publish(ArmCommand(id=received[0], kind="home", xy=None), suffix="typed/pong")
+            node.publish(ArmCommand(id=received[0], kind="home", xy=None), suffix=f"{design}/pong")
             received[0] = 0
         else:
             received[0] += 1
 
     def on_ping(msg: ArmCommand, header: Header) -> None:
-        node.publish(msg, suffix="typed/pong")
+        node.publish(msg, suffix=f"{design}/pong")
 
-    node.subscribe(ArmCommand, on_ping, suffix="typed/ping")
-    node.subscribe(Skeleton, on_skeleton, suffix="typed/burst")
-    token = node.session.liveliness().declare_token(f"{NS}/alive/typed")
+    node.subscribe(ArmCommand, on_ping, suffix=f"{design}/ping")
+    node.subscribe(Skeleton, on_skeleton, suffix=f"{design}/burst")
+    token = node.session.liveliness().declare_token(f"{NS}/alive/{design}")
     def stop_when_asked() -> None:
         stop.wait()
         node.stop()
@@ -96,8 +196,8 @@ def serve(port: int, raw: bool) -> None:
     node.close()
 
 
-def _spawn(port: int, raw: bool) -> subprocess.Popen[bytes]:
-    args = [sys.executable, "-m", "placemate.app.bench_bus", "--serve", str(port)] + (["--raw"] if raw else [])
+def _spawn(port: int, design: str) -> subprocess.Popen[bytes]:
+    args = [sys.executable, "-m", "placemate.app.bench_bus", "--serve", str(port), "--design", design]
     return subprocess.Popen(args, start_new_session=True, stdin=subprocess.DEVNULL)
 
 
@@ -182,14 +282,13 @@ class RawSide(Side):
 
 
 class TypedSide(Side):
-    """placemate's node: typed messages, validation, the loop thread."""
+    """placemate's node (or another design of it): typed messages, validation, the loop thread."""
 
-    name = "typed"
-
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Any, design: str) -> None:
         super().__init__()
+        self.name = design
         self.node = node
-        node.subscribe(ArmCommand, self._on_pong, suffix="typed/pong")
+        node.subscribe(ArmCommand, self._on_pong, suffix=f"{design}/pong")
         self.loop = threading.Thread(target=node.run, daemon=True)
         self.loop.start()
         self.cmd = ArmCommand(id=1, kind="hover", xy=(0.5, 0.5))
@@ -204,10 +303,10 @@ class TypedSide(Side):
             self.got.set()
 
     def send_ping(self) -> None:
-        self.node.publish(self.cmd, suffix="typed/ping")
+        self.node.publish(self.cmd, suffix=f"{self.name}/ping")
 
     def send_burst(self, end: bool) -> None:
-        self.node.publish(self.end if end else self.skel, suffix="typed/burst")
+        self.node.publish(self.end if end else self.skel, suffix=f"{self.name}/burst")
 
     def close(self) -> None:
         self.node.stop()
@@ -229,51 +328,63 @@ def throughput(side: Side) -> tuple[float, int]:
 
 def bench() -> dict[str, Any]:
     port = _free_port()
-    children = [_spawn(port, raw=True), _spawn(port, raw=False)]
-    node = Node("bench", NS, BusConfig(connect=(), router_listen=(f"tcp/127.0.0.1:{port}",)).as_router())
+    endpoint = f"tcp/127.0.0.1:{port}"
+    children = [_spawn(port, d) for d in ("raw", *DESIGNS)]
+    node = Node("bench", NS, BusConfig(connect=(), router_listen=(endpoint,)).as_router())
+    loops = {d: make_loop(d, f"bench-{d}", BusConfig(connect=(endpoint,))) for d in DESIGNS if d != "typed"}
     try:
-        _wait_token(node.session, f"{NS}/alive/raw")
-        _wait_token(node.session, f"{NS}/alive/typed")
+        for d in ("raw", *DESIGNS):
+            _wait_token(node.session, f"{NS}/alive/{d}")
         print(f"bus: {ROUND_TRIPS} round trips of a small message, {BURST} skeleton-sized messages "
               f"({len(encode(skeleton(), Header(0.0, 'bench', 0)))} bytes), two processes, loopback")
-        raw_side, typed_side = RawSide(node.session), TypedSide(node)
-        raw_rtts: list[float] = []
-        typed_rtts: list[float] = []
-        # Interleaved blocks, so that load from elsewhere on the machine hits both alike.
+        sides: dict[str, Side] = {"raw": RawSide(node.session)}
+        for d in DESIGNS:
+            sides[d] = TypedSide(node if d == "typed" else loops[d], d)
+        rtts: dict[str, list[float]] = {d: [] for d in sides}
+        # Interleaved blocks, so that load from elsewhere on the machine hits all alike.
         for _ in range(ROUND_TRIPS // BLOCK):
-            measure(raw_side, raw_rtts)
-            measure(typed_side, typed_rtts)
-        raw_rate, raw_lost = throughput(raw_side)
-        typed_rate, typed_lost = throughput(typed_side)
-        raw_side.close()
-        typed_side.close()
-        raw_p50, raw_p99 = _percentiles(raw_rtts)
-        p50, p99 = _percentiles(typed_rtts)
-        raw = {"p50_us": raw_p50, "p99_us": raw_p99, "msgs_per_s": raw_rate, "lost": raw_lost}
-        typed = {"p50_us": p50, "p99_us": p99, "msgs_per_s": typed_rate, "lost": typed_lost}
+            for d, side in sides.items():
+                measure(side, rtts[d])
+        rates = {d: throughput(side) for d, side in sides.items()}
+        for side in sides.values():
+            side.close()
+        figures = {}
+        for d in sides:
+            p50, p99 = _percentiles(rtts[d])
+            figures[d] = {"p50_us": round(p50, 1), "p99_us": round(p99, 1), "msgs_per_s": round(rates[d][0]),
+                          "lost": rates[d][1]}
     finally:
+        for loop in loops.values():
+            loop.close()
         node.close()
         for c in children:
             os.killpg(c.pid, signal.SIGTERM)
         for c in children:
             c.wait(timeout=10)
-    result = {
-        "p50_us": round(typed["p50_us"], 1), "p99_us": round(typed["p99_us"], 1),
-        "raw_p50_us": round(raw["p50_us"], 1), "raw_p99_us": round(raw["p99_us"], 1),
-        "msgs_per_s": round(typed["msgs_per_s"]), "raw_msgs_per_s": round(raw["msgs_per_s"]),
+    raw, typed = figures["raw"], figures["typed"]
+    result: dict[str, Any] = {
+        "p50_us": typed["p50_us"], "p99_us": typed["p99_us"],
+        "raw_p50_us": raw["p50_us"], "raw_p99_us": raw["p99_us"],
+        "msgs_per_s": typed["msgs_per_s"], "raw_msgs_per_s": raw["msgs_per_s"],
+        "designs": figures,
     }
-    print(f"  round trip p50 {result['p50_us']:8.1f} us  (raw zenoh {result['raw_p50_us']:8.1f} us, "
+    print(f"  round trip p50 {typed['p50_us']:8.1f} us  (raw zenoh {raw['p50_us']:8.1f} us, "
           f"ratio {typed['p50_us'] / raw['p50_us']:.2f}x; target <= 1.5x)")
-    print(f"  round trip p99 {result['p99_us']:8.1f} us  (raw zenoh {result['raw_p99_us']:8.1f} us)")
-    print(f"  throughput     {result['msgs_per_s']:8d} msg/s (raw zenoh {result['raw_msgs_per_s']:8d} msg/s, "
-          f"ratio {typed['msgs_per_s'] / raw['msgs_per_s']:.2f}x; delivered and decoded)")
-    print(f"  lost in the burst: {typed['lost']} typed (dropped by the bounded queue), {raw['lost']} raw")
+    print(f"  round trip p99 {typed['p99_us']:8.1f} us  (raw zenoh {raw['p99_us']:8.1f} us, "
+          f"ratio {typed['p99_us'] / raw['p99_us']:.2f}x; target <= 3x)")
+    print(f"  throughput     {typed['msgs_per_s']:8d} msg/s (raw zenoh {raw['msgs_per_s']:8d} msg/s; "
+          f"delivered, decoded and validated; target >= 30000)")
+    print(f"  lost in the burst: {typed['lost']} typed (dropped by the bounded ring), {raw['lost']} raw")
+    print("  each design, same run:  p50 us  p99 us  msg/s  (p50 ratio to raw)")
+    for d, f in figures.items():
+        print(f"    {d:6s} {f['p50_us']:14.1f} {f['p99_us']:7.1f} {f['msgs_per_s']:6d}  "
+              f"({f['p50_us'] / raw['p50_us']:.2f}x)")
     return {"bus": result}
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--serve", type=int, required=True)
-    ap.add_argument("--raw", action="store_true")
+    ap.add_argument("--design", choices=("raw", *DESIGNS), required=True)
     a = ap.parse_args()
-    serve(a.serve, a.raw)
+    serve(a.serve, a.design)

@@ -7,12 +7,14 @@ directly.
 
 Secure mode (`bus.tls_dir`, see deploy/secure.toml and docs/security.md): every link is
 mutual TLS with the certificates of `placemate certs`, each process proving its name, and
-`bus.writers` makes the router admit a put on a listed key only from the listed names.
+the router's access control admits puts, queryables, replies and liveliness tokens only
+from their owners of `runtime.owners` (`bus.writers` may name a key's publishers instead).
 The router can only filter what passes through it, so then every process is its client.
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
 import logging
 import os
@@ -21,13 +23,17 @@ from typing import Any
 
 import zenoh
 
+from placemate.runtime import owners
 from placemate.runtime.config import BusConfig
-from placemate.runtime.messages import BY_KEY
 from placemate.runtime.tls import NAME_RE, OPERATOR_IDENTITY, ROUTER_IDENTITY, ca_path, cert_path, key_path
 
+# What anyone of the robot may do under the namespace, and what only a key's owner may
+# send into the router (the router forwards all of it once admitted).
+OBSERVE_MESSAGES = ["declare_subscriber", "query", "liveliness_query", "declare_liveliness_subscriber"]
 PUT_MESSAGES = ["put", "delete"]
-OTHER_MESSAGES = ["declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token",
-                  "liveliness_query", "declare_liveliness_subscriber"]
+SERVE_MESSAGES = ["declare_queryable", "reply"]
+ALIVE_MESSAGES = ["liveliness_token"]
+OWNED_MESSAGES = [*PUT_MESSAGES, *SERVE_MESSAGES, *ALIVE_MESSAGES]
 log = logging.getLogger("placemate.bus")
 
 
@@ -60,37 +66,40 @@ def tls_section(bus: BusConfig, name: str) -> dict[str, Any]:
             "listen_certificate": cert, "listen_private_key": key}
 
 
-def access_control(bus: BusConfig, ns: str) -> dict[str, Any]:
-    """The router's rules: deny by default; anyone (with a certificate of the robot's CA)
-    may subscribe, query, reply and declare liveliness under the namespace and put on the
-    wire contract's keys; a key in `bus.writers` is put only by the names listed for it.
+def access_control(bus: BusConfig, ns: str, ids: owners.Identities) -> dict[str, Any]:
+    """The router's rules: deny by default; any certificate of the robot's CA may subscribe
+    and query under the namespace; each identity may put only on the keys it owns, declare
+    only its own queryables (and reply only on them) and only its own liveliness token
+    (`runtime.owners`, with `bus.writers` replacing a key's publishers) for the identities
+    `ids` of the deploy file.
     Only what enters the router (ingress) is filtered; what it forwards has passed."""
     if not ns:
         raise ValueError("access control needs the robot's namespace")
-    open_keys = [f"{ns}/{k}" for k in BY_KEY if k not in bus.writers]
     rules: list[dict[str, Any]] = [
-        {"id": "observe", "permission": "allow", "flows": ["ingress", "egress"], "messages": OTHER_MESSAGES,
+        {"id": "observe", "permission": "allow", "flows": ["ingress", "egress"], "messages": OBSERVE_MESSAGES,
          "key_exprs": [f"{ns}/**"]},
-        {"id": "forward", "permission": "allow", "flows": ["egress"], "messages": PUT_MESSAGES,
+        {"id": "forward", "permission": "allow", "flows": ["egress"], "messages": OWNED_MESSAGES,
          "key_exprs": [f"{ns}/**"]},
-        {"id": "publish", "permission": "allow", "flows": ["ingress"], "messages": PUT_MESSAGES,
-         "key_exprs": open_keys},
     ]
     subjects: list[dict[str, Any]] = [{"id": "anyone"}]
-    policies: list[dict[str, Any]] = [{"id": "everyone", "rules": ["observe", "forward", "publish"],
-                                       "subjects": ["anyone"]}]
-    for i, (k, names) in enumerate(sorted(bus.writers.items())):
-        rules.append({"id": f"write-{i}", "permission": "allow", "flows": ["ingress"], "messages": PUT_MESSAGES,
-                      "key_exprs": [f"{ns}/{k}"]})
-        subjects.append({"id": f"writers-{i}", "cert_common_names": list(names)})
-        policies.append({"id": f"writers-of-{i}", "rules": [f"write-{i}"], "subjects": [f"writers-{i}"]})
+    policies: list[dict[str, Any]] = [{"id": "everyone", "rules": ["observe", "forward"], "subjects": ["anyone"]}]
+    for name, grant in owners.grants(ids, bus.writers).items():
+        own: list[str] = []
+        for kind, messages in (("put", PUT_MESSAGES), ("serve", SERVE_MESSAGES), ("alive", ALIVE_MESSAGES)):
+            if grant[kind]:
+                own.append(f"{name}-{kind}")
+                rules.append({"id": own[-1], "permission": "allow", "flows": ["ingress"], "messages": messages,
+                              "key_exprs": [f"{ns}/{k}" for k in grant[kind]]})
+        if own:
+            subjects.append({"id": name, "cert_common_names": [name]})
+            policies.append({"id": f"{name}-owns", "rules": own, "subjects": [name]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
 
-def zenoh_config(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Config:
+def zenoh_config(bus: BusConfig, name: str = "", ns: str = "", ids: owners.Identities | None = None) -> zenoh.Config:
     """The session config of process `name` (its certificate in secure mode) in namespace
-    `ns` (what the router's access control covers)."""
+    `ns`; a router of a secure bus enforces the owner table for the identities `ids`."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(bus.mode))
     conf.insert_json5("connect/endpoints", json.dumps(list(bus.connect)))
@@ -105,8 +114,8 @@ def zenoh_config(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Config:
     tls.update(bus.tls)
     if tls:
         conf.insert_json5("transport/link/tls", json.dumps(tls))
-    if bus.writers and bus.mode == "router":
-        conf.insert_json5("access_control", json.dumps(access_control(bus, ns)))
+    if bus.tls_dir and bus.mode == "router":
+        conf.insert_json5("access_control", json.dumps(access_control(bus, ns, ids or owners.Identities())))
     return conf
 
 
@@ -115,6 +124,25 @@ def zenoh_config(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Config:
 # keep the rest flowing; ws/ links between hosts avoid the linger (docs/two-hosts.md).
 # Set before the first session; a user's own ZENOH_RUNTIME wins.
 os.environ.setdefault("ZENOH_RUNTIME", "(rx: (worker_threads: 8))")
+
+M_ARENA_MAX = -8  # glibc's mallopt parameter
+
+
+def _one_malloc_arena() -> None:
+    """glibc gives each of zenoh's threads a malloc arena, and each keeps the buffers a large
+    sample was reassembled in after the node rejected it: under 10 MB payloads a process grew
+    by 40-50 MB with the default arenas and by ~30 MB with one (measured, see the flood test).
+    A user's own MALLOC_ARENA_MAX wins; a no-op off glibc."""
+    if "MALLOC_ARENA_MAX" in os.environ:
+        return
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt(M_ARENA_MAX, 1)
+
+
+_one_malloc_arena()
 
 LOOPBACK_HOSTS = ("127.", "localhost", "[::1]")
 
@@ -135,8 +163,8 @@ def link_warnings(bus: BusConfig) -> list[str]:
     return warnings
 
 
-def open_session(bus: BusConfig, name: str = "", ns: str = "") -> zenoh.Session:
-    return zenoh.open(zenoh_config(bus, name, ns))
+def open_session(bus: BusConfig, name: str = "", ns: str = "", ids: owners.Identities | None = None) -> zenoh.Session:
+    return zenoh.open(zenoh_config(bus, name, ns, ids))
 
 
 def key(ns: str, suffix: str) -> str:

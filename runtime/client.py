@@ -60,6 +60,7 @@ class Client:
 
     def __init__(self, name: str, ns: str, bus: BusConfig) -> None:
         self.node = Node(name, ns, bus)
+        self.node.cover_namespace()  # inboxes come and go while the loop runs
         self._alive: dict[str, bool] = {}
         self._alive_cond = threading.Condition()
         self.node.watch_alive(self._on_alive)

@@ -56,7 +56,7 @@ class BusConfig:
     # zenoh's 10 s would let a cut link go unnoticed and deliver stale commands when it returns
     lease: float = 10.0
     tls: dict[str, str] = field(default_factory=dict)
-    tls_dir: str = field(default="", metadata=DEPLOY_PATH)
+    tls_dir: str = ""  # relative to the working directory, like the run and state folders
     writers: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -231,7 +231,9 @@ def build(cls: type[T], table: Mapping[str, Any], where: str = "", *, ignore: Se
         return cls(**kwargs)
     except ValueError as e:
         if isinstance(e, ConfigError):
-            raise
+            if not where or e.key == where or e.key.startswith(prefix):
+                raise
+            raise ConfigError(f"{prefix}{e.key}", e.reason) from None  # a key of this table, named alone
         raise ConfigError(where, str(e)) from None
 
 
@@ -254,9 +256,23 @@ class RobotConfig:
     name: str = "baxter"
     namespace: str = ""
 
+    def __post_init__(self) -> None:
+        if not NAME_RE.match(self.name):
+            raise ConfigError("robot.name", f"{self.name!r} is not a name: 1..64 letters, digits, _ and - "
+                                            "(it is a key of the bus, where * and $ are wildcards)")
+        chunks = self.namespace.split("/")
+        if self.namespace and not all(NAME_RE.match(c) for c in chunks):
+            raise ConfigError("robot.namespace", f"{self.namespace!r}: write NAME/NAME/..., each name letters, "
+                                                 "digits, _ and - (no wildcards, no empty parts)")
+
     @property
     def ns(self) -> str:
         return self.namespace or namespace(self.name)
+
+
+# The planner's decision latency and the arm's start-up clearance map grow with the cells
+# (docs/planner.md: 540 cells decide in about 2 ms; 135 cells map in a few seconds).
+MAX_GRID_CELLS = 1024
 
 
 @dataclass(frozen=True)
@@ -269,6 +285,10 @@ class TableConfig:
             raise ConfigError("table.size", "both sides must be positive metres")
         if min(self.grid) < 1:
             raise ConfigError("table.grid", "needs at least one cell each way")
+        if self.grid[0] * self.grid[1] > MAX_GRID_CELLS:
+            raise ConfigError("table.grid", f"{self.grid[0]} x {self.grid[1]} cells is over the {MAX_GRID_CELLS} "
+                                            "the planner decides on within its latency budget and the arm maps "
+                                            "at start-up; use a coarser grid (the default is 9 x 15)")
 
 
 @dataclass(frozen=True)
@@ -309,6 +329,14 @@ class RestartPolicy:
     def __post_init__(self) -> None:
         if self.restart not in RESTART_POLICIES:
             raise ConfigError("restart", f"must be one of {', '.join(RESTART_POLICIES)}; got {self.restart!r}")
+        if self.max_restarts < 0:
+            raise ConfigError("max_restarts", f"must be >= 0 (0: never restart); got {self.max_restarts}")
+        for name in ("restart_delay", "max_restart_delay"):
+            if getattr(self, name) < 0:
+                raise ConfigError(name, f"must be >= 0 seconds; got {getattr(self, name)}")
+        for name in ("restart_window", "stop_timeout", "ready_timeout"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(name, f"must be > 0 seconds; got {getattr(self, name)}")
 
 
 RESTART_KEYS = tuple(f.name for f in dataclasses.fields(RestartPolicy))

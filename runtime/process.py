@@ -5,13 +5,18 @@ also `placemate run`) loads the deploy file, opens the node, lets the
 process wire itself (`ProcessSpec.start`), declares liveliness once ready, and runs
 the loop until SIGTERM/SIGINT. A fatal error is logged with its reason and exits 1;
 a configuration error exits 2. A child of the supervisor exits by itself when the
-supervisor dies, so no process is ever orphaned.
+supervisor dies, so no process is ever orphaned: stop signals are blocked in every thread
+and taken by one `Shutdown` thread, which stops the loop and, if the process has not
+ended 1.5 s later, ends it with os._exit. A process refuses to start while another of
+its name holds its liveliness token.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
+import hashlib
 import logging
 import os
 import signal
@@ -23,6 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgpack
+import zenoh
+
+from placemate.runtime.bus import alive_key
 from placemate.runtime.config import ConfigError, Deploy, ProcessConfig, load_deploy, process_spec
 from placemate.runtime.node import Node
 
@@ -35,7 +44,10 @@ PR_SET_PDEATHSIG = 1
 
 @dataclass
 class Context:
-    """What a process gets to wire itself: its node, its config, the whole deploy."""
+    """What a process gets to wire itself: its node, its config, the whole deploy, the run
+    folder (logs and outputs of this `placemate up`) and the state folder (what must outlive
+    a run: checkpoints, records of completed commands, caches; the same for every run of
+    one deploy file and robot)."""
 
     name: str
     node: Node
@@ -43,6 +55,7 @@ class Context:
     config: ProcessConfig
     log: logging.Logger
     run_dir: Path
+    state_dir: Path
 
     @property
     def options(self) -> Any:
@@ -82,27 +95,116 @@ def setup_logging(procname: str, level: int = logging.INFO) -> None:
     root.setLevel(level)
 
 
-def _die_with_parent(parent_pid: int, on_parent_gone: Callable[[], None]) -> None:
-    """Ask the kernel for SIGTERM when the parent dies, and watch for it too (the
-    signal is tied to the parent thread, and the parent may already be gone)."""
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
+STOP_SIGNALS = {signal.SIGTERM, signal.SIGINT}
+STOP_DEADLINE_S = 1.5  # from a stop request (or the parent's death) to os._exit at the latest
+WATCH_PERIOD_S = 0.1
 
-    def watch() -> None:
+
+def block_stop_signals() -> None:
+    """Block SIGTERM and SIGINT in this thread and every thread it starts from now on (zenoh's
+    included), for the `Shutdown` thread to take with `sigtimedwait`: then no signal lands
+    in a lock or a timed queue get. Call first thing on the main thread."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+
+
+class Shutdown:
+    """The one thread that turns SIGTERM/SIGINT and the parent's death into `on_stop()`, and
+    ends the process with os._exit if it has not ended `deadline` seconds later (a stop
+    stuck in a driver, a lock, or zenoh). The parent's death also arrives as SIGTERM
+    (PR_SET_PDEATHSIG); `getppid` is watched too, as the parent may be gone already.
+
+    Threads started before the signals were blocked (numpy's, at import) may still take a
+    signal; its handler only notes the signal number for this thread to act on."""
+
+    def __init__(self, on_stop: Callable[[], None], parent_pid: int = 0, deadline: float = STOP_DEADLINE_S) -> None:
+        self.on_stop = on_stop
+        self.parent_pid = parent_pid
+        self.deadline = deadline
+        self.reason = ""
+        self._since = 0.0
+        self._caught = 0
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, self._note)
+        if parent_pid:
+            with contextlib.suppress(OSError):
+                ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        threading.Thread(target=self._watch, name="shutdown", daemon=True).start()
+
+    def _note(self, signum: int, _frame: Any) -> None:
+        self._caught = signum
+
+    def request(self, reason: str) -> None:
+        """Stop as if signalled (a fatal error on another thread, a test)."""
+        if not self.reason:
+            self.reason = reason
+            self._since = time.monotonic()
+            # on its own thread: if stopping hangs, this one still keeps the deadline
+            threading.Thread(target=self._stop, name="stop", daemon=True).start()
+
+    def _stop(self) -> None:
+        try:
+            self.on_stop()
+        except Exception as e:  # the deadline still ends the process
+            _last_words(f"stopping failed ({e!r})")
+
+    def _watch(self) -> None:
         while True:
-            if os.getppid() != parent_pid:
-                on_parent_gone()
-                return
-            time.sleep(0.2)
+            info = signal.sigtimedwait(STOP_SIGNALS, WATCH_PERIOD_S)
+            signum = info.si_signo if info is not None else self._caught
+            if signum:
+                self.request(signal.Signals(signum).name if signum in STOP_SIGNALS else "a stop signal")
+            elif self.parent_pid and os.getppid() != self.parent_pid:
+                self.request("parent gone")
+            if self.reason and time.monotonic() - self._since > self.deadline:
+                _last_words(f"did not stop within {self.deadline} s of {self.reason}; exiting now")
+                os._exit(EXIT_FATAL)
 
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+def _last_words(text: str) -> None:
+    """Straight to stderr (a stuck thread may hold the logging lock), if it is still there:
+    with the supervisor gone, its pipe is too."""
+    with contextlib.suppress(OSError):
+        os.write(2, f"{text}\n".encode())
+
+
+# After reaching the router, how long to listen for its tokens (measured: they reach a new
+# session within 10 ms of its connection, on a loaded machine).
+TWIN_SETTLE_S = 0.2
+
+
+def twin_holder(node: Node, connects: bool, connect_timeout: float = 10.0) -> str | None:
+    """If another process of this name holds its liveliness token here, who (its pid as its
+    stats say); None when there is none. A session that `connects` looks once it reaches a
+    router (which knows every token), or after `connect_timeout` without one; the tokens
+    then reach it within moments, so it listens for `TWIN_SETTLE_S`."""
+    deadline = time.monotonic() + connect_timeout
+    while connects and not list(node.session.info.routers_zid()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    seen = threading.Event()
+    sub = node.session.liveliness().declare_subscriber(
+        alive_key(node.ns, node.name), lambda s: seen.set() if s.kind == zenoh.SampleKind.PUT else None, history=True)
+    try:
+        if not seen.wait(TWIN_SETTLE_S):
+            return None
+    finally:
+        sub.undeclare()
+    for _, data in node.query(f"stats/{node.name}", timeout=2.0):
+        with contextlib.suppress(Exception):
+            return f"pid {msgpack.unpackb(data, raw=False)['pid']}"
+    return "a process that did not say its pid"
+
+
+def default_state_dir(deploy: Deploy) -> Path:
+    """`.placemate/state/<deploy file>-<robot>-<digest of the deploy file's path>`: stable
+    across runs, apart for two deploy files or robots."""
+    digest = hashlib.sha256(deploy.source.encode()).hexdigest()[:8]
+    robot = deploy.ns.replace("/", "_")
+    return Path(".placemate") / "state" / f"{Path(deploy.source).stem or 'deploy'}-{robot}-{digest}"
 
 
 def run(name: str, deploy_path: str, sets: Sequence[str] = (), run_dir: str = "",
-        parent_pid: int = 0) -> int:
+        parent_pid: int = 0, state_dir: str = "") -> int:
+    block_stop_signals()
     setup_logging(name)
     log = logging.getLogger(f"placemate.{name}")
     try:
@@ -119,30 +221,32 @@ def run(name: str, deploy_path: str, sets: Sequence[str] = (), run_dir: str = ""
     except ValueError as e:  # the bus section names something that is not there (certificates)
         log.error("bad configuration: %s", e)
         return EXIT_CONFIG
-    stop_fn: Stop | None = None
 
-    def request_stop(*_: Any) -> None:
-        node.stop()
-
-    signal.signal(signal.SIGTERM, request_stop)
-    signal.signal(signal.SIGINT, request_stop)
-    def parent_gone() -> None:
-        log.warning("supervisor gone; stopping")
-        node.stop()
-
-    if parent_pid:
-        _die_with_parent(parent_pid, parent_gone)
+    shutdown = Shutdown(node.stop, parent_pid)
+    holder = twin_holder(node, bool(deploy.bus.connect))
+    if holder is not None:
+        log.error("another %s is running here (%s); refusing to start a second one", name, holder)
+        node.close()
+        return EXIT_CONFIG
     rdir = Path(run_dir) if run_dir else Path(".placemate") / "runs" / "adhoc"
-    rdir.mkdir(parents=True, exist_ok=True)
+    sdir = Path(state_dir) if state_dir else default_state_dir(deploy)
+    for what, folder in (("run", rdir), ("state", sdir)):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            log.error("bad configuration: cannot make the %s folder %s: %s", what, folder, e.strerror)
+            node.close()
+            return EXIT_CONFIG
+    stop_fn: Stop | None = None
     code = 0
     try:
-        ctx = Context(name, node, deploy, config, log, rdir)
+        ctx = Context(name, node, deploy, config, log, rdir, sdir)
         stop_fn = spec.start(ctx)
         node.serve_stats()
         node.declare_alive()
         log.info("ready (driver %s)", config.driver or "-")
         node.run()
-        log.info("stopping")
+        log.info("stopping (%s)", shutdown.reason or "asked to")
     except ConfigError as e:
         log.error("bad configuration: %s", e)
         code = EXIT_CONFIG
@@ -156,7 +260,11 @@ def run(name: str, deploy_path: str, sets: Sequence[str] = (), run_dir: str = ""
         except Exception:
             log.exception("error while stopping")
             code = code or EXIT_FATAL
-        node.close()
+        try:
+            node.close()
+        except Exception:
+            log.exception("error while closing the bus session")
+            code = code or EXIT_FATAL
     return code
 
 
@@ -168,9 +276,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a deploy-file key, e.g. processes.arm.driver=file")
     p.add_argument("--run-dir", default="", help="the run folder (logs, outputs)")
+    p.add_argument("--state-dir", default="",
+                   help="the state folder (checkpoints, caches; default .placemate/state/<deploy>-<robot>-<digest>)")
     p.add_argument("--parent-pid", type=int, default=0, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
-    return run(a.name, a.deploy, a.set, a.run_dir, a.parent_pid)
+    return run(a.name, a.deploy, a.set, a.run_dir, a.parent_pid, a.state_dir)
 
 
 if __name__ == "__main__":

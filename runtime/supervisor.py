@@ -24,14 +24,24 @@ from pathlib import Path
 from typing import IO, Any
 
 import msgpack
+import zenoh
 
-from placemate.runtime.bus import STATUS_SUFFIX, alive_key, link_warnings
+from placemate.runtime.bus import STATUS_SUFFIX, alive_key, key, stats_key
+from placemate.runtime.checks import check
 from placemate.runtime.config import ConfigError, Deploy, ProcessConfig, load_deploy
 from placemate.runtime.node import Node
-from placemate.runtime.process import setup_logging
+from placemate.runtime.owners import Identities
+from placemate.runtime.process import STOP_DEADLINE_S, Shutdown, block_stop_signals, default_state_dir, setup_logging
 
 log = logging.getLogger("placemate.supervisor")
 POLL_S = 0.05
+PROBE_S = 1.0  # how often the supervisor asks its children for their stats
+NOT_ANSWERING = "not answering"
+# Ask every process's queryable, and hand each reply over as it comes: by default zenoh may
+# ask only one queryable, and holds replies back until all have answered (a stopped
+# process never does).
+EVERY_REPLY_AT_ONCE: dict[str, Any] = {"target": zenoh.QueryTarget.ALL, "consolidation": zenoh.ConsolidationMode.NONE}
+KILL_WAIT_S = 2.0  # for a SIGKILLed child to be reaped
 
 
 @dataclass
@@ -47,6 +57,7 @@ class Child:
     restart_times: deque[float] = field(default_factory=deque)
     next_start: float = 0.0
     last_exit: int | None = None
+    answered_at: float = 0.0  # when it last answered the supervisor's stats probe
 
     @property
     def name(self) -> str:
@@ -60,16 +71,18 @@ class Child:
             "restarts": self.restarts,
             "uptime": round(time.monotonic() - self.started_at, 3) if alive else 0.0,
             "last_exit": self.last_exit,
+            "answered_ago": round(time.monotonic() - self.answered_at, 3) if self.answered_at else None,
         }
 
 
 class Supervisor:
     def __init__(self, deploy_path: str, sets: Sequence[str], deploy: Deploy, run_dir: Path,
-                 host: str = "") -> None:
+                 host: str = "", state_dir: Path | None = None) -> None:
         self.deploy_path = deploy_path
         self.sets = list(sets)
         self.deploy = deploy
         self.run_dir = run_dir
+        self.state_dir = state_dir or default_state_dir(deploy)
         self.host = host
         self.children = {n: Child(c) for n, c in deploy.processes.items()
                          if c.enabled and (not host or c.host in ("", host))}
@@ -81,7 +94,7 @@ class Supervisor:
 
     def _spawn(self, child: Child) -> None:
         cmd = [sys.executable, "-m", "placemate.runtime.process", child.name, "--deploy", self.deploy_path,
-               "--run-dir", str(self.run_dir), "--parent-pid", str(os.getpid())]
+               "--run-dir", str(self.run_dir), "--state-dir", str(self.state_dir), "--parent-pid", str(os.getpid())]
         for s in self.sets:
             cmd += ["--set", s]
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -154,6 +167,19 @@ class Supervisor:
         child.state = "backoff"
         log.info("restarting %s in %.2f s (restart %d)", child.name, delay, child.restarts)
 
+    def _probe(self) -> None:
+        """Ask every child for its stats (answers land on zenoh's thread), so that `status`
+        can say how long ago a process that stopped answering last did."""
+        assert self.node is not None
+        prefix = stats_key(self.node.ns, "")
+
+        def on_reply(reply: Any) -> None:
+            child = self.children.get(str(reply.ok.key_expr)[len(prefix):]) if reply.ok is not None else None
+            if child is not None:
+                child.answered_at = time.monotonic()
+
+        self.node.session.get(prefix + "*", on_reply, timeout=PROBE_S, **EVERY_REPLY_AT_ONCE)
+
     def status(self) -> dict[str, Any]:
         return {name: c.status() for name, c in list(self.children.items())}
 
@@ -171,18 +197,22 @@ class Supervisor:
         bus = self.deploy.bus
         hosts_router = not self.host or bus.router_host in ("", self.host)
         name = f"supervisor-{self.host}" if self.host else "supervisor"
-        self.node = Node(name, self.deploy.ns, bus.as_router() if hosts_router else bus)
+        ids = Identities.of(self.deploy.processes, (p.host for p in self.deploy.processes.values()))
+        self.node = Node(name, self.deploy.ns, bus.as_router() if hosts_router else bus, ids)
         node = self.node
         node.watch_alive(self._on_alive)
         node.queryable(STATUS_SUFFIX, self._status_payload)
         node.every(POLL_S, self._poll)
+        node.every(PROBE_S, self._probe)
         node.declare_alive()
-        signal.signal(signal.SIGTERM, lambda *_: node.stop())
-        signal.signal(signal.SIGINT, lambda *_: node.stop())
-        log.info("supervising %s; run folder %s; bus %s %s", ", ".join(self.children), self.run_dir,
-                 "router on" if hosts_router else "peer of", ", ".join(bus.router_listen))
-        for warning in link_warnings(bus):
-            log.warning("%s", warning)
+        # Stop signals are blocked (see `up`); this thread takes them. Stopping the children
+        # takes up to their stop timeouts plus a kill; past that the supervisor exits anyway
+        # and the children follow it (they watch their parent).
+        stop_wait = max((c.config.restart.stop_timeout for c in self.children.values()), default=0.0)
+        Shutdown(node.stop, deadline=stop_wait + KILL_WAIT_S + STOP_DEADLINE_S)
+        log.info("supervising %s; run folder %s; state folder %s; bus %s %s", ", ".join(self.children),
+                 self.run_dir, self.state_dir, "router on" if hosts_router else "peer of",
+                 ", ".join(bus.router_listen))
         try:
             node.run()
         finally:
@@ -204,7 +234,7 @@ class Supervisor:
                 log.warning("%s did not stop within %.1f s; killing it", c.name,
                             c.config.restart.stop_timeout)
                 _kill_group(c.proc, signal.SIGKILL)
-                c.proc.wait(timeout=5)
+                c.proc.wait(timeout=KILL_WAIT_S)
             c.state = "stopped"
         log.info("all processes stopped")
 
@@ -224,7 +254,8 @@ def default_run_dir() -> Path:
     return Path(".placemate") / "runs" / time.strftime("%Y%m%d-%H%M%S")
 
 
-def up(deploy_path: str, sets: Sequence[str], run_dir: str = "", host: str = "") -> int:
+def up(deploy_path: str, sets: Sequence[str], run_dir: str = "", host: str = "", state_dir: str = "") -> int:
+    block_stop_signals()
     setup_logging("supervisor")
     try:
         deploy = load_deploy(deploy_path, sets)
@@ -232,32 +263,70 @@ def up(deploy_path: str, sets: Sequence[str], run_dir: str = "", host: str = "")
         log.error("bad deploy file %s: %s", deploy_path, e)
         return 2
     rdir = Path(run_dir) if run_dir else default_run_dir()
-    rdir.mkdir(parents=True, exist_ok=True)
+    sdir = Path(state_dir) if state_dir else default_state_dir(deploy)
     unknown = host and not any(p.host == host for p in deploy.processes.values())
     if unknown:
         hosts = sorted({p.host for p in deploy.processes.values() if p.host})
         log.error("--host %s: no process of %s runs there; hosts: %s", host, deploy_path,
                   ", ".join(hosts) or "none (no process names a host)")
         return 2
-    return Supervisor(deploy_path, sets, deploy, rdir, host).run()
+    # what would fail once the children run is found before any of them starts
+    findings = check(deploy, host, {"run": rdir, "state": sdir})
+    for f in findings:
+        (log.error if f.error else log.warning)("%s%s", "" if f.error else "warning: ", f)
+    if any(f.error for f in findings):
+        log.error("not starting: fix %s first (`placemate check %s` checks it again)", deploy_path, deploy_path)
+        return 2
+    rdir.mkdir(parents=True, exist_ok=True)
+    return Supervisor(deploy_path, sets, deploy, rdir, host, sdir).run()
 
 
 def query_status(node: Node, timeout: float = 3.0) -> dict[str, Any] | None:
-    """The supervisor's status merged with each process's own stats (rejected counts)."""
-    replies = node.query(STATUS_SUFFIX, timeout=timeout)
+    """The supervisor's status merged with each process's own stats (rejected counts), all
+    within `timeout`: a running process whose stats do not come back in time (stopped,
+    stuck) is marked "not answering", with the seconds since it last answered the
+    supervisor (`answered_ago`)."""
+    deadline = time.monotonic() + timeout
+    replies = [r.ok for r in node.session.get(key(node.ns, STATUS_SUFFIX), timeout=timeout, **EVERY_REPLY_AT_ONCE)
+               if r.ok is not None]
     if not replies:
         return None
     status: dict[str, Any] = {}
-    for _, data in replies:  # one supervisor per host, each for its own processes
-        status.update(msgpack.unpackb(data, raw=False))
-    _wait_for_tokens(node, [n for n, s in status.items() if s.get("state") == "running"], timeout)
-    prefix = f"{node.ns}/stats/"
-    for key, data in node.query("stats/*", timeout=timeout):
-        name = key[len(prefix):]
-        if name in status:
-            with contextlib.suppress(Exception):
-                status[name].update(msgpack.unpackb(data, raw=False))
+    for sample in replies:  # one supervisor per host, each for its own processes
+        status.update(msgpack.unpackb(sample.payload.to_bytes(), raw=False))
+    running = [n for n, s in status.items() if s.get("state") == "running"]
+    _wait_for_tokens(node, running, max(0.0, deadline - time.monotonic()))
+    answers = _ask_stats(node, running, max(0.1, deadline - time.monotonic()))
+    for name, s in status.items():
+        if name in answers:
+            s.update({k: v for k, v in answers[name].items() if k not in s})
+        elif name in running:
+            s["state"] = NOT_ANSWERING
     return status
+
+
+def _ask_stats(node: Node, names: Sequence[str], timeout: float) -> dict[str, dict[str, Any]]:
+    """Each process's stats as they come, until all of `names` have answered or `timeout`."""
+    prefix = f"{node.ns}/stats/"
+    answers: dict[str, dict[str, Any]] = {}
+    waiting = set(names)
+    done = threading.Event()
+
+    def on_reply(reply: Any) -> None:
+        if reply.ok is None:
+            return
+        name = str(reply.ok.key_expr)[len(prefix):]
+        with contextlib.suppress(Exception):
+            answers[name] = msgpack.unpackb(reply.ok.payload.to_bytes(), raw=False)
+        waiting.discard(name)
+        if not waiting:
+            done.set()
+
+    if not waiting:
+        return answers
+    node.session.get(prefix + "*", on_reply, timeout=timeout, **EVERY_REPLY_AT_ONCE)
+    done.wait(timeout)
+    return dict(answers)
 
 
 def _wait_for_tokens(node: Node, names: Sequence[str], timeout: float) -> None:

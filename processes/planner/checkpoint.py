@@ -8,6 +8,7 @@ checkpoint, never a torn one. JSON, so that a person can read it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -18,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from placemate.processes.planner.model import XY, Cell
 from placemate.processes.planner.solver import Decision
+from placemate.runtime.grid import XY, Cell
 from placemate.runtime.messages import MessageError, TrialControl
 
 VERSION = 1
@@ -116,24 +117,37 @@ class Checkpoint:
                    float(m["written"]))
 
 
+class SaveError(Exception):
+    """The checkpoint could not be written or removed; the message names the path and the
+    cause. The trial goes on without it (a restart then cannot resume it)."""
+
+
 def save(path: Path, checkpoint: Checkpoint) -> None:
-    """Replace the checkpoint at `path` atomically and durably."""
+    """Replace the checkpoint at `path` atomically and durably; SaveError if the disk
+    refuses (full, read-only, gone), leaving the previous checkpoint and no temporary file."""
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(checkpoint.to_json(), f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    _sync_folder(path.parent)
+    try:
+        with open(tmp, "w") as f:
+            json.dump(checkpoint.to_json(), f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        _sync_folder(path.parent)
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise SaveError(f"cannot save the trial checkpoint {path}: {e.strerror or e}") from None
 
 
 def clear(path: Path) -> None:
-    """Remove the checkpoint (the trial is over)."""
+    """Remove the checkpoint (the trial is over); SaveError if the disk refuses."""
     try:
         os.remove(path)
+        _sync_folder(path.parent)
     except FileNotFoundError:
         return
-    _sync_folder(path.parent)
+    except OSError as e:
+        raise SaveError(f"cannot remove the trial checkpoint {path}: {e.strerror or e}") from None
 
 
 def load(path: Path, shape: tuple[int, int]) -> Checkpoint | None:

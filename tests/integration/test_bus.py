@@ -117,8 +117,10 @@ def test_subscription_accepts_only_named_sources(tmp_path: Path) -> None:
 
 
 def test_handlers_run_on_the_loop_thread_and_a_full_queue_drops(tmp_path: Path) -> None:
-    """Samples reach handlers only through the loop; past QUEUE_DEPTH they are dropped and
-    counted, while `post()` is never dropped."""
+    """Samples reach handlers only through the loop; while the loop is busy, zenoh's ring
+    keeps the newest QUEUE_DEPTH of them, the older ones are counted as dropped (from the
+    gap in the publisher's seq, by a node that covers the namespace), and `post()` is never
+    dropped."""
     import threading
 
     from placemate.runtime.config import BusConfig
@@ -127,21 +129,37 @@ def test_handlers_run_on_the_loop_thread_and_a_full_queue_drops(tmp_path: Path) 
     node = Node("solo", f"placemate/test-{tmp_path.name}", BusConfig(connect=(), listen=()))
     try:
         seen: list[tuple[int, threading.Thread]] = []
-        node.subscribe(ArmCommand, lambda m, h: seen.append((m.id, threading.current_thread())))
-        extra = 10
-        for i in range(QUEUE_DEPTH + extra):  # no loop runs yet, so the queue fills
-            node.publish(ArmCommand(id=i, kind="home", xy=None))
-        deadline = time.monotonic() + 10
-        while node.dropped < extra:
-            assert time.monotonic() < deadline, f"dropped {node.dropped}, expected {extra}"
-            time.sleep(0.01)
-        node.post(node.stop)  # the queue is full, yet this runs: after everything queued before it
+        first = threading.Event()
+
+        def on_command(m: ArmCommand, _h: Header) -> None:
+            seen.append((m.id, threading.current_thread()))
+            first.set()
+
+        node.subscribe(ArmCommand, on_command)
+        node.cover_namespace()  # counting drops needs every key of the publisher
         loop = threading.Thread(target=node.run)
         loop.start()
+        node.publish(ArmCommand(id=0, kind="home", xy=None))
+        assert first.wait(10)
+        release = threading.Event()
+        busy = threading.Event()
+
+        def hold_the_loop() -> None:
+            busy.set()
+            release.wait()
+
+        node.post(hold_the_loop)
+        assert busy.wait(10)
+        extra = 10
+        for i in range(1, QUEUE_DEPTH + extra + 1):  # the loop is held, so the ring fills
+            node.publish(ArmCommand(id=i, kind="home", xy=None))
+        node.post(node.stop)  # its wake-up pushes one more sample out; it runs all the same
+        release.set()
         loop.join(timeout=10)
         assert not loop.is_alive()
-        assert [i for i, _ in seen] == list(range(QUEUE_DEPTH))
+        ids = [i for i, _ in seen]
+        assert ids == [0] + list(range(extra + 2, QUEUE_DEPTH + extra + 1))
         assert {t for _, t in seen} == {loop}
-        assert node.stats()["dropped"] == extra
+        assert node.stats()["dropped"] == extra + 1
     finally:
         node.close()

@@ -1,10 +1,14 @@
 """The supervisor with real children: restarts with backoff, gives up on a crash loop,
-stops everything on Ctrl-C, and leaves no orphan when it is killed itself."""
+stops everything on Ctrl-C, leaves no orphan when it is killed itself, reports a stopped
+process as not answering within the status timeout, and a process refuses to start beside
+a live one of its name."""
 
 from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import time
 from typing import Any
 
@@ -127,3 +131,41 @@ def test_a_bad_deploy_file_exits_2_naming_the_key(system: System) -> None:
     proc = system.up()
     assert proc.wait(timeout=20) == 2
     assert "restart" in system.log_tail("supervisor") and "on-failure" in system.log_tail("supervisor")
+
+
+def test_status_marks_a_stopped_process_not_answering_within_its_timeout(system: System) -> None:
+    """A SIGSTOPped process holds its token but answers nothing: `placemate status` still
+    answers within its --timeout, and says how long ago the process last answered."""
+    system.deploy["processes"]["testnode"] = {}
+    system.deploy["processes"]["second"] = {"kind": "testnode"}
+    system.up()
+    system.open()
+    system.wait_alive("testnode")
+    system.wait_alive("second")
+    st = wait_status(system, lambda st: st["testnode"]["answered_ago"] is not None)
+    pid = st["testnode"]["pid"]
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        started = time.monotonic()
+        res = subprocess.run([sys.executable, "-m", "placemate.app.cli", "status", "--deploy", str(system.path),
+                              "--timeout", "2"], capture_output=True, text=True, timeout=20)
+        took = time.monotonic() - started
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    assert res.returncode == 0, res.stderr
+    rows = {line.split()[0]: line for line in res.stdout.splitlines()[1:]}
+    assert "not answering" in rows["testnode"] and "last answered" in rows["testnode"], res.stdout
+    assert "running" in rows["second"], res.stdout
+    print(f"status with a stopped process: {took:.2f} s with --timeout 2 (process start included)")
+
+
+def test_a_second_process_of_the_same_name_refuses_to_start(system: System) -> None:
+    system.deploy["processes"]["testnode"] = {}
+    first = system.start("testnode")
+    system.open()
+    system.wait_alive("testnode")
+    twin = system._spawn("twin", ["run", "testnode", "--deploy", str(system.path),
+                                  "--run-dir", str(system.run_dir)])
+    assert twin.wait(timeout=30) == 2
+    assert f"another testnode is running here (pid {first.pid})" in system.log_tail("twin")
+    assert first.poll() is None and system.alive("testnode")

@@ -1,7 +1,10 @@
 """deploy/secure.toml: mutual TLS with the certificates of `placemate certs` and the router's
-access control. A session without a certificate of the robot's CA cannot connect; a process
-with a valid certificate but another name cannot move the arm (the arm never sees its
-command) nor start trials; the planner can; and a peer cannot get around the router."""
+access control, which enforces the owner table (`runtime.owners`). A session without a
+certificate of the robot's CA cannot connect; a process with a valid certificate but another
+name cannot move the arm (the arm never sees its command), start trials, report the arm's
+state or a trial's end, declare another process's liveliness or answer another's queryable;
+the owners can; a trial runs through all of these forgeries unaffected; and a peer cannot
+get around the router."""
 
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgpack
 import pytest
 import zenoh
 from cryptography import x509
@@ -22,16 +26,18 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from placemate.app.certs import cli as certs_cli
 from placemate.app.certs import generate
+from placemate.app.trials import SYSTEM_PROCESSES, make_jobs, run_trials
 from placemate.runtime import bus as busmod
 from placemate.runtime.bus import zenoh_config
 from placemate.runtime.client import Client
 from placemate.runtime.config import BusConfig, ConfigError, build, load_deploy
-from placemate.runtime.messages import ArmCommand, ArmState, Header, TrialControl, encode
-from tests.support.harness import REPO, Inbox, System, free_port
+from placemate.runtime.messages import ArmCommand, ArmState, Header, TrialControl, TrialEvent, encode
+from placemate.runtime.owners import Identities
+from tests.support.harness import REPO, Inbox, System, free_port, robot_deploy
 
 pytestmark = pytest.mark.timeout(60)
 SECURE = REPO / "deploy" / "secure.toml"
-NAMES = ["supervisor", "operator", "planner", "tracking", "arm", "face"]
+NAMES = ["supervisor", "operator", "planner", "tracking", "speech", "arm", "face"]
 
 
 def secure_bus_table() -> dict[str, Any]:
@@ -76,7 +82,8 @@ def test_certs_for_a_deploy_file_cover_its_processes_and_router_address(tmp_path
     deploy = tmp_path / "d.toml"
     port = free_port()
     deploy.write_text(f'[bus]\nmode = "client"\nconnect = ["tls/192.0.2.7:{port}"]\nlisten = []\n'
-                      f'router_listen = ["tls/192.0.2.7:{port}"]\ntls_dir = "x"\n[processes.testnode]\n')
+                      f'router_listen = ["tls/192.0.2.7:{port}"]\ntls_dir = "x"\n'
+                      '[processes.testnode]\nmodule = "tests.support.testnode"\n')
     assert certs_cli([str(tmp_path / "c"), "--deploy", str(deploy)]) == 0
     assert sorted(p.stem for p in (tmp_path / "c").glob("*.pem")) == ["ca", "operator", "supervisor", "testnode"]
     san = x509.load_pem_x509_certificate((tmp_path / "c" / "supervisor.pem").read_bytes()).extensions \
@@ -100,8 +107,7 @@ def test_secure_deploy_file_is_tls_client_mode_with_access_control() -> None:
     bus = deploy.bus
     assert bus.mode == "client" and not bus.listen and not bus.multicast
     assert all(e.startswith("tls/127.0.0.1:") for e in (*bus.connect, *bus.router_listen))
-    assert bus.writers["arm/command"] == ("planner",)
-    assert "planner" in bus.writers["trial/control"]
+    assert not bus.writers, "the owner table decides who writes what; bus.writers only overrides it"
     assert bus.as_router().writers == bus.writers and bus.as_router().tls_dir == bus.tls_dir
 
 
@@ -116,7 +122,7 @@ def test_default_deploy_stays_on_loopback() -> None:
     ({"mode": "peer"}, "bus.mode", "past the router"),
     ({"listen": ["tls/127.0.0.1:0"]}, "bus.listen", "past the router"),
     ({"connect": ["tcp/127.0.0.1:7448"]}, "bus.connect", "tls/HOST:PORT"),
-    ({"tls_dir": ""}, "bus.writers", "placemate certs"),
+    ({"tls_dir": "", "writers": {"arm/command": ["planner"]}}, "bus.writers", "placemate certs"),
     ({"writers": {"arm/comand": ["planner"]}}, "bus.writers", "unknown key 'arm/comand'"),
     ({"writers": {"arm/command": []}}, "bus.writers", "at least one"),
     ({"writers": {"arm/command": ["plan ner"]}}, "bus.writers", "not a process name"),
@@ -137,16 +143,35 @@ def test_a_missing_certificate_names_the_file_and_the_fix(tmp_path: Path) -> Non
         zenoh_config(bus, "planner", "placemate/x")
 
 
-def test_access_control_denies_by_default_and_lists_the_writers() -> None:
+def _granted(acl: dict[str, Any], name: str, message: str) -> set[str]:
+    """The keys `name`'s certificate may send `message` on into the router."""
+    subjects = {s["id"] for s in acl["subjects"] if "cert_common_names" not in s or name in s["cert_common_names"]}
+    rules = {r for p in acl["policies"] if set(p["subjects"]) & subjects for r in p["rules"]}
+    return {k for r in acl["rules"] if r["id"] in rules and r["permission"] == "allow" and "ingress" in r["flows"]
+            and message in r["messages"] for k in r["key_exprs"]}
+
+
+def test_access_control_denies_by_default_and_grants_each_owner_its_own() -> None:
     bus = build(BusConfig, secure_bus_table(), "bus")
-    acl = busmod.access_control(bus, "placemate/r")
+    ids = Identities.of(["planner", "tracking", "speech", "arm", "face"], ["b"])
+    acl = busmod.access_control(bus, "placemate/r", ids)
     assert acl["enabled"] and acl["default_permission"] == "deny"
-    publish = next(r for r in acl["rules"] if r["id"] == "publish")
-    assert "placemate/r/arm/state" in publish["key_exprs"]
-    assert "placemate/r/arm/command" not in publish["key_exprs"]
-    assert "placemate/r/trial/control" not in publish["key_exprs"]
-    writers = {tuple(s["cert_common_names"]) for s in acl["subjects"] if "cert_common_names" in s}
-    assert writers == {tuple(v) for v in bus.writers.values()}
+    ns = "placemate/r"
+    assert _granted(acl, "arm", "put") == {f"{ns}/arm/state"}
+    assert _granted(acl, "planner", "put") == {f"{ns}/{k}" for k in ("scene", "planner/belief", "planner/action",
+                                                                      "arm/command", "trial/control", "trial/event")}
+    assert _granted(acl, "operator", "put") == {f"{ns}/trial/control"}
+    assert _granted(acl, "face", "put") == set()
+    assert _granted(acl, "tracking", "liveliness_token") == {f"{ns}/alive/tracking"}
+    assert _granted(acl, "operator", "liveliness_token") == set()
+    assert _granted(acl, "planner", "reply") == {f"{ns}/scene", f"{ns}/stats/planner"}
+    assert _granted(acl, "supervisor-b", "reply") == {f"{ns}/supervisor/status", f"{ns}/stats/supervisor-b"}
+    assert f"{ns}/supervisor/status" not in _granted(acl, "tracking", "declare_queryable")
+    # anyone of the robot may listen and ask
+    assert _granted(acl, "operator", "query") == {f"{ns}/**"}
+    # bus.writers replaces a key's publishers
+    more = build(BusConfig, {**secure_bus_table(), "writers": {"arm/command": ["planner", "face"]}}, "bus")
+    assert f"{ns}/arm/command" in _granted(busmod.access_control(more, ns, ids), "face", "put")
 
 
 # --- a running secure system ---
@@ -170,23 +195,22 @@ class Secure:
 
 @pytest.fixture(scope="module")
 def secure(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Secure]:
-    """The supervisor (router with the access control of deploy/secure.toml) and the real
-    arm (file driver), every process a TLS client with its own certificate."""
+    """The supervisor (router with the access control of deploy/secure.toml) and the robot
+    (the arm's file driver; the face disabled: the tests' watcher has the face's
+    certificate), every process a TLS client with its own certificate."""
     tmp = tmp_path_factory.mktemp("secure")
     certs = tmp / "certs"
     generate(certs, NAMES)
     endpoint = f"tls/127.0.0.1:{free_port()}"
-    table = secure_bus_table()
-    bus = {k: v for k, v in table.items() if k != "writers"}
+    bus = secure_bus_table()
     bus.update(connect=[endpoint], router_listen=[endpoint], tls_dir=str(certs))
-    # The writers table's keys hold "/", so it goes in as overrides (the harness writes bare keys).
-    sets = tuple(f"bus.writers.{k}={json.dumps(v)}" for k, v in table["writers"].items())
-    s = System(tmp, {"bus": bus, "processes": {
-        "arm": {"driver": "file", "time_scale": 50.0, "cache_dir": str(tmp / "cache")}}})
-    state = Secure(s, certs, sets, {})
+    robot = robot_deploy(arm={"driver": "file", "time_scale": 50.0, "cache_dir": str(tmp / "cache")})
+    robot["processes"]["face"]["enabled"] = False  # a process of the robot, so its certificate counts
+    s = System(tmp, {**robot, "bus": bus})
+    state = Secure(s, certs, (), {})
     try:
-        s.up(*sets)
-        state.client("face").wait_alive(["supervisor", "arm"], timeout=50,
+        s.up()
+        state.client("face").wait_alive(["supervisor", *SYSTEM_PROCESSES], timeout=90,
                                         describe=lambda n: f"; log:\n{s.log_tail('supervisor')}")
         yield state
     finally:
@@ -294,7 +318,7 @@ def test_only_the_planner_moves_the_arm(secure: Secure) -> None:
     _put_then_barrier(secure.client("tracking"), [ArmCommand(101, "home", None),
                                                   TrialControl("start", 101, "GYR", "simple")], ["arm", "face"])
     _put_then_barrier(secure.client("operator"), [ArmCommand(102, "home", None),
-                                                  TrialControl("start", 102, "GYR", "simple")], ["arm", "face"])
+                                                  TrialControl("stop", 102, "GYR", "simple")], ["arm", "face"])
     _put_then_barrier(secure.client("planner"), [ArmCommand(103, "home", None),
                                                  TrialControl("stop", 103, "GYR", "simple")], ["arm", "face"])
     answer = states.get(lambda s: s.last_id == 103, timeout=10)
@@ -303,6 +327,109 @@ def test_only_the_planner_moves_the_arm(secure: Secure) -> None:
     controls.get(lambda c: c.trial == 103, timeout=10)
     assert [c.trial for c in controls.messages()] == [102, 103]
     assert secure.system.procs["supervisor"].poll() is None
+
+
+def _forger(secure: Secure, identity: str) -> zenoh.Session:
+    """A session presenting `identity`'s certificate, for forgeries the Client does not make."""
+    return zenoh.open(zenoh_config(secure.bus(), identity, secure.system.ns))
+
+
+def _reached_router(session: zenoh.Session, ns: str) -> None:
+    """Ask the arm for its stats: the router takes what a link sends in order, and sends a
+    declaration no later than a query after it, so once the arm's answer is back the
+    router has judged every declaration `session` made before."""
+    assert list(session.get(f"{ns}/stats/arm", timeout=5.0)), "the arm's stats did not answer"
+
+
+def test_a_forged_arm_state_is_refused(secure: Secure) -> None:
+    """The operator's and tracking's certificates put a 'place done' arm state claiming to be
+    the arm's: neither gets past the router; the arm's own states do."""
+    watcher = secure.client("face")
+    watcher.node.serve_stats()
+    states: Inbox[ArmState] = watcher.inbox(ArmState, sources=("arm",))
+    real = states.get(timeout=10)
+    forged = ArmState(joints=real.joints, ee=real.ee, holding=False, busy=False, last_id=999, last_ok=True,
+                      error=None, target=(0.9, 0.1), placed=(0.9, 0.1))
+    for identity in ("operator", "tracking"):
+        forger = secure.client(identity)
+        _wait_matching(forger.node.session, busmod.key(secure.system.ns, ArmState.KEY))
+        forger.node.post(lambda f=forger: f.node.publish_raw(ArmState.KEY, encode(forged, Header(1.0, "arm", 0))))
+        _put_then_barrier(forger, [], ["face"])
+    after = len(states)
+    states.get(lambda s: True, timeout=10, start=after)  # the arm's own states still arrive
+    assert not [s for s in states.messages() if s.last_id == 999], "a forged arm state got through"
+
+
+def test_a_forged_trial_event_is_refused(secure: Secure) -> None:
+    """Tracking's certificate reports a trial 'placed' as the planner: `placemate trial` never
+    sees it (it takes events from the planner only, and the router refused the put)."""
+    watcher = secure.client("face")
+    watcher.node.serve_stats()
+    events: Inbox[TrialEvent] = watcher.inbox(TrialEvent)
+    forger = secure.client("tracking")
+    _wait_matching(forger.node.session, busmod.key(secure.system.ns, TrialEvent.KEY))
+    forged = TrialEvent(trial=77, kind="placed", step=3, xy=(0.5, 0.5), duration=1.0)
+    forger.node.post(lambda: forger.node.publish_raw(TrialEvent.KEY, encode(forged, Header(1.0, "planner", 0))))
+    _put_then_barrier(forger, [], ["face"])
+    assert not events.messages(), "a forged trial event got through"
+
+
+def test_a_forged_liveliness_token_is_refused(secure: Secure) -> None:
+    """Tracking's certificate declares `alive/face` (no face runs here): the router refuses
+    it, so no one counts the face alive; the face's own certificate may declare it."""
+    ns = secure.system.ns
+    observer = _forger(secure, "operator")
+    try:
+        for identity, admitted in (("tracking", False), ("face", True)):
+            with _forger(secure, identity) as session:
+                token = session.liveliness().declare_token(f"{ns}/alive/face")
+                _reached_router(session, ns)
+                seen = [str(r.ok.key_expr) for r in observer.liveliness().get(f"{ns}/alive/face", timeout=5.0)
+                        if r.ok is not None]
+                assert bool(seen) == admitted, f"{identity}: alive/face seen {seen}"
+                token.undeclare()
+    finally:
+        observer.close()
+
+
+def test_a_forged_status_reply_is_refused(secure: Secure) -> None:
+    """Tracking's certificate serves `supervisor/status` with every process at pid 1: the
+    router neither routes a query to it nor admits its reply; `placemate status` shows the
+    real supervisor's answer."""
+    ns = secure.system.ns
+    forged = msgpack.packb({n: {"state": "running", "pid": 1, "restarts": 0, "uptime": 1.0, "last_exit": None}
+                            for n in SYSTEM_PROCESSES})
+    with _forger(secure, "tracking") as session:
+        queryable = session.declare_queryable(f"{ns}/supervisor/status", lambda q: q.reply(q.key_expr, forged))
+        _reached_router(session, ns)
+        replies = secure.client("operator").node.query("supervisor/status", timeout=5.0)
+        queryable.undeclare()
+    assert len(replies) == 1, f"{len(replies)} status replies"
+    status = msgpack.unpackb(replies[0][1], raw=False)
+    assert all(status[n]["pid"] not in (None, 1) for n in SYSTEM_PROCESSES), status
+
+
+def test_a_trial_runs_through_the_forgeries(secure: Secure) -> None:
+    """A trial with every forgery above made while it runs ends as it would have: placed
+    where the planner put it, one start and one end reported."""
+    operator = secure.client("operator")
+    deploy = load_deploy(secure.system.path)
+    (job,) = make_jobs(deploy, ["GYR-HF"], [("simple", 1)], seed=3, first_trial=500)
+    events: Inbox[TrialEvent] = operator.inbox(TrialEvent, sources=("planner",))
+    result: list[Any] = []
+    runner = threading.Thread(target=lambda: result.extend(run_trials(operator, [job], timeout_s=60)))
+    runner.start()
+    events.get(lambda e: e.trial == 500 and e.kind == "started", timeout=30)
+    tracking = secure.client("tracking")
+    fake_end = TrialEvent(trial=500, kind="placed", step=1, xy=(0.1, 0.1), duration=0.1)
+    tracking.node.post(lambda: tracking.node.publish_raw(TrialEvent.KEY, encode(fake_end, Header(1.0, "planner", 0))))
+    with _forger(secure, "tracking") as session:
+        token = session.liveliness().declare_token(f"{secure.system.ns}/alive/planner")
+        runner.join(70)
+        token.undeclare()
+    (outcome,) = result
+    assert outcome.placed and outcome.event.xy != (0.1, 0.1), outcome
+    assert [e.kind for e in events.messages() if e.trial == 500] == ["started", "placed"]
 
 
 def test_a_peer_cannot_go_around_the_router(secure: Secure) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from placemate.runtime.config import ConfigError, load_deploy, parse_deploy
-from tests.support.harness import REPO, TESTNODE
+from tests.support.harness import REPO, TESTNODE, free_port
 
 GOOD = """
 [bus]
@@ -50,7 +50,8 @@ def test_good_file_loads(tmp_path: Path) -> None:
         ({"bus": {"multicast": "yes"}}, "bus.multicast", "true or false"),
         ({"table": {"grid": [9]}}, "table.grid", "2 items"),
         ({"table": {"size": [1.0, -1.0]}}, "table.size", "positive"),
-        ({"processes": {"testnode": {"module": TESTNODE, "restart": "sometimes"}}}, "restart", "on-failure"),
+        ({"processes": {"testnode": {"module": TESTNODE, "restart": "sometimes"}}}, "processes.testnode.restart",
+         "on-failure"),
         ({"processes": {"testnode": {"module": TESTNODE, "colour": 3}}}, "processes.testnode.colour", "allowed here"),
         ({"processes": {"testnode": {"module": TESTNODE, "driver": "x"}}}, "processes.testnode.driver", "no drivers"),
         ({"processes": {"gripperd": {}}}, "processes.gripperd", "known:"),
@@ -91,11 +92,27 @@ def test_check_command_exit_codes(tmp_path: Path) -> None:
     assert res.returncode == 2 and "not valid TOML" in res.stderr
 
 
-def test_shipped_deploy_files_check() -> None:
+def test_shipped_deploy_files_check(tmp_path: Path) -> None:
+    """Given what they need on this machine (certificates, free ports, the host to run as),
+    the shipped files check clean; two-host.toml is warned about its links without TLS."""
+    from placemate.app.certs import generate
+
+    generate(tmp_path / "certs", ["supervisor", "operator", "planner", "tracking", "speech", "arm", "face"])
+    given = {"secure.toml": ["--set", f"bus.tls_dir={tmp_path / 'certs'}"], "two-host.toml": ["--host", "body"]}
     for p in sorted((REPO / "deploy").glob("*.toml")):
-        res = run_check(str(p))
+        port = free_port()
+        args = ["--set", "processes.face.port=0"] if "face" in load_deploy(p).processes else []
+        if p.name != "two-host.toml":
+            proto = "tls" if p.name == "secure.toml" else "tcp"
+            endpoint = f'["{proto}/127.0.0.1:{port}"]'
+            args += ["--set", f"bus.router_listen={endpoint}", "--set", f"bus.connect={endpoint}"]
+        res = run_check(str(p), *args, *given.get(p.name, []))
         assert res.returncode == 0, f"{p.name}: {res.stderr}"
-        assert "warning" not in res.stderr, f"{p.name}: {res.stderr}"
+        warnings = [line for line in res.stderr.splitlines() if "warning" in line]
+        if p.name == "two-host.toml":
+            assert warnings and all("without encryption" in w for w in warnings), res.stderr
+        else:
+            assert not warnings, f"{p.name}: {res.stderr}"
 
 
 def test_tcp_endpoints_off_loopback_are_warned_about(tmp_path: Path) -> None:
@@ -105,8 +122,8 @@ def test_tcp_endpoints_off_loopback_are_warned_about(tmp_path: Path) -> None:
     res = run_check(str(p), "--set", 'bus.connect=["tcp/10.0.0.5:7447"]', "--set", 'bus.listen=["tcp/127.0.0.1:0"]')
     assert res.returncode == 0, res.stderr
     warnings = [line for line in res.stderr.splitlines() if "warning" in line]
-    assert len(warnings) == 1, res.stderr
-    assert "bus.connect" in warnings[0] and "ws/10.0.0.5:7447" in warnings[0], warnings[0]
+    assert len(warnings) == 2, res.stderr  # the linger, and no TLS
+    assert any("bus.connect" in w and "ws/10.0.0.5:7447" in w for w in warnings), warnings
 
 
 def test_bundled_deploy_files_are_found_by_name(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
