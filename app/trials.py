@@ -99,7 +99,15 @@ def make_jobs(deploy: Deploy, configs: Sequence[str], task_counts: Sequence[tupl
 
     params = PersonParams.from_overrides(person) if person else PersonParams()
     settings = EvalSettings(configs=tuple(c.split("-")[0] for c in configs), seed=seed, person=params)
-    valid, _ = reachable_cells(deploy.table, deploy.scene, None)
+    arm = deploy.processes.get("arm")
+    if arm is not None and arm.driver == "franka":  # goals the Franka reaches, from its own map
+        from placemate.drivers.arm import load_clearance
+        from placemate.drivers.arm.kinematics import ArmGeometry
+
+        geometry = ArmGeometry(hover_height=arm.options.hover_height)
+        valid = load_clearance(arm.driver_config, deploy.table, deploy.scene, geometry).valid
+    else:
+        valid, _ = reachable_cells(deploy.table, deploy.scene, None)
     evaluator = Evaluator(settings, deploy.table, deploy.scene, valid)
     jobs = []
     trial = first_trial
@@ -142,7 +150,7 @@ def summary_rows(outcomes: Sequence[TrialOutcome], ade_m: float) -> list[Any]:
 
 
 def ade_of(deploy: Deploy) -> float:
-    from placemate.processes.planner.model import Grid
+    from placemate.runtime.grid import Grid
 
     return float(Grid(deploy.table.size, deploy.table.grid).ade)
 
