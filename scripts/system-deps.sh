@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Debian packages the tests use: speech synthesis and audio tools, and a headless browser.
+# Debian packages the tests use: speech synthesis and audio tools, PortAudio and a sound
+# server for the microphone driver's tests, and a headless browser.
 set -euo pipefail
-packages=(espeak-ng sox chromium)
+packages=(espeak-ng sox chromium libportaudio2 pulseaudio libasound2-plugins alsa-utils)
 missing=()
 for p in "${packages[@]}"; do
   dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")

@@ -1,10 +1,12 @@
-"""Speech drivers: where the person's words come from (DESIGN §1, speech).
+"""Speech drivers: where the person's words come from (docs/speech.md).
 
 Every driver delivers `Heard` utterances (text plus timing) from its own thread through
 `on_heard`; the speech process parses them and publishes. `text` replays a timed
-transcript, `wav` recognises audio files offline with pocketsphinx, `sim` speaks for the
+transcript, `wav` recognises audio files offline (Whisper tiny.en by default, or
+pocketsphinx: `recognizer = "..."`), `mic` a live microphone, `sim` speaks for the
 simulated person (and, with `audio = true`, runs the whole chain: espeak-ng, noise,
-pocketsphinx). Heavy imports (pocketsphinx, scipy) happen only inside `make_speech`.
+pocketsphinx). Heavy imports (pocketsphinx, faster-whisper, scipy) happen only inside
+`make_speech`.
 """
 
 from __future__ import annotations
@@ -19,13 +21,16 @@ from placemate.runtime.config import DEPLOY_PATH, TableConfig
 from placemate.runtime.messages import Action, TrialControl
 
 VAD_MODES = (0, 1, 2, 3)
+RECOGNIZERS = ("whisper", "pocketsphinx")
 
 
 @dataclass(frozen=True)
 class Heard:
     """One utterance as a driver heard it. `start`/`end` are UNIX seconds; `audio_end` is
     the monotonic time its last audio (or its transcript line) arrived, for latency;
-    `rejected` says why the recogniser judged it outside the vocabulary ("" = accepted)."""
+    `rejected` says why the recogniser judged it outside the vocabulary ("" = accepted);
+    `answer_ok` is False when it is not sure enough to take a yes or a no from it; `check`
+    is a second recogniser's text of the same audio (a yes/no counts only if both hear it)."""
 
     text: str
     confidence: float
@@ -33,6 +38,8 @@ class Heard:
     end: float
     audio_end: float
     rejected: str = ""
+    answer_ok: bool = True
+    check: str | None = None
 
 
 class SpeechDriver(Protocol):
@@ -90,7 +97,15 @@ class WavSpeechConfig:
     realtime: bool = True
     gap: float = 1.0  # s of silence between clips of a folder
     loop: bool = False
-    oov_margin: float = 18.0  # reject an utterance scoring this much per frame below free phones
+    recognizer: str = "whisper"  # or "pocketsphinx" (docs/speech.md compares them)
+    # whisper's gate: reject below this average token log-probability / above this no-speech
+    # probability; a yes/no needs at least min_answer_logprob
+    min_logprob: float = -1.0
+    max_no_speech: float = 0.6
+    min_answer_logprob: float = -0.9
+    answer_check: bool = True  # a yes/no must also be heard by pocketsphinx
+    # pocketsphinx: reject an utterance scoring this much per frame below free phones
+    oov_margin: float = 18.0
     min_confidence: float = 0.0  # reject below this posterior (measured: a poor test)
     vad_mode: int = 2  # 0 (loose) .. 3 (strict)
     vad_window: float = 0.3  # s of speech / silence that switch the endpointer
@@ -100,12 +115,54 @@ class WavSpeechConfig:
             raise ValueError('path: the wav driver needs a WAV file or folder: path = "clips/"')
         if self.gap < 0:
             raise ValueError(f"gap: must be >= 0; got {self.gap}")
+        _check_whisper(self.recognizer, self.max_no_speech, self.min_logprob, self.min_answer_logprob)
+        _check_recognition(self.vad_mode, self.vad_window, self.oov_margin, self.min_confidence)
+
+
+def _check_whisper(recognizer: str, max_no_speech: float, min_logprob: float,
+                   min_answer_logprob: float) -> None:
+    if recognizer not in RECOGNIZERS:
+        raise ValueError(f"recognizer: must be one of {', '.join(RECOGNIZERS)}; got {recognizer!r}")
+    if not 0.0 <= max_no_speech <= 1.0:
+        raise ValueError(f"max_no_speech: must be within 0 .. 1; got {max_no_speech}")
+    if not min_logprob <= 0.0 or not min_answer_logprob <= 0.0:
+        raise ValueError("min_logprob, min_answer_logprob: log-probabilities, must be <= 0; "
+                         f"got {min_logprob}, {min_answer_logprob}")
+
+
+@dataclass(frozen=True)
+class MicSpeechConfig:
+    """A live microphone (PortAudio, the `mic` extra): `device` by index or a part of its
+    name ("" = the system's default input), captured at `rate` (0 = the device's default)
+    and converted to 16 kHz; recognised as the `wav` driver does."""
+
+    device: str = ""
+    rate: int = 0
+    retry: float = 1.0  # s between attempts to open a lost device again
+    recognizer: str = "whisper"
+    min_logprob: float = -1.0
+    max_no_speech: float = 0.6
+    min_answer_logprob: float = -0.9
+    answer_check: bool = True
+    oov_margin: float = 18.0
+    min_confidence: float = 0.0
+    vad_mode: int = 2
+    vad_window: float = 0.3
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.device, str):
+            object.__setattr__(self, "device", str(self.device))  # an index written as a number
+        if self.rate != 0 and not 8000 <= self.rate <= 192000:
+            raise ValueError(f"rate: must be 0 (the device's own) or 8000 .. 192000 Hz; got {self.rate}")
+        if not self.retry > 0:
+            raise ValueError(f"retry: must be positive; got {self.retry}")
+        _check_whisper(self.recognizer, self.max_no_speech, self.min_logprob, self.min_answer_logprob)
         _check_recognition(self.vad_mode, self.vad_window, self.oov_margin, self.min_confidence)
 
 
 @dataclass(frozen=True)
 class SimSpeechConfig:
-    """The simulated person's speech: replies to each `planner/action` (DESIGN §6). With
+    """The simulated person's speech: replies to each `planner/action`. With
     `audio = true` each sentence is spoken by espeak-ng, noise is added at `snr_db`, and
     pocketsphinx recognises it: the whole speech chain runs."""
 
@@ -139,14 +196,32 @@ class SceneInfo:
     synonyms: Mapping[str, str] = field(default_factory=dict)
 
 
-def recognizer_config(c: WavSpeechConfig | SimSpeechConfig) -> Any:
+def recognizer_config(c: WavSpeechConfig | MicSpeechConfig | SimSpeechConfig) -> Any:
     from placemate.drivers.speech.recognizer import RecognizerConfig
 
     return RecognizerConfig(oov_margin=c.oov_margin, min_confidence=c.min_confidence,
                             vad_mode=c.vad_mode, vad_window=c.vad_window)
 
 
-def make_speech(config: TextSpeechConfig | WavSpeechConfig | SimSpeechConfig, scene: SceneInfo,
+def make_recognizer(c: WavSpeechConfig | MicSpeechConfig | SimSpeechConfig, objects: Sequence[str],
+                    synonyms: Mapping[str, str], cache_dir: Path | None) -> Any:
+    """The recogniser the config names, built for this scene's objects."""
+    if isinstance(c, (WavSpeechConfig, MicSpeechConfig)) and c.recognizer == "whisper":
+        from placemate.drivers.speech.recognizer import RecognizerConfig
+        from placemate.drivers.speech.whisper import WhisperConfig, WhisperRecognizer
+
+        endpointer = RecognizerConfig(vad_mode=c.vad_mode, vad_window=c.vad_window)
+        return WhisperRecognizer(objects, synonyms, WhisperConfig(
+            min_logprob=c.min_logprob, max_no_speech=c.max_no_speech,
+            min_answer_logprob=c.min_answer_logprob, answer_check=c.answer_check,
+            endpointer=endpointer), cache_dir)
+    from placemate.drivers.speech.recognizer import Recognizer
+
+    return Recognizer(objects, synonyms, recognizer_config(c), cache_dir)
+
+
+def make_speech(config: TextSpeechConfig | WavSpeechConfig | MicSpeechConfig | SimSpeechConfig,
+                scene: SceneInfo,
                 cache_dir: Path | None = None, log: logging.Logger | None = None) -> SpeechDriver:
     log = log or logging.getLogger("placemate.speech")
     if isinstance(config, TextSpeechConfig):
@@ -157,10 +232,14 @@ def make_speech(config: TextSpeechConfig | WavSpeechConfig | SimSpeechConfig, sc
         from placemate.drivers.speech.wav import WavSpeech
 
         return WavSpeech(config, scene, cache_dir, log)
+    if isinstance(config, MicSpeechConfig):
+        from placemate.drivers.speech.mic import MicSpeech
+
+        return MicSpeech(config, scene, cache_dir, log)
     if isinstance(config, SimSpeechConfig):
         from placemate.drivers.speech.sim import SimSpeech
 
         return SimSpeech(config, scene, cache_dir, log)
     raise ValueError(
-        f"driver: no speech driver for {type(config).__name__}; choices: text, wav, sim"
+        f"driver: no speech driver for {type(config).__name__}; choices: text, wav, mic, sim"
     )

@@ -27,7 +27,7 @@ import numpy as np
 import pocketsphinx
 
 from placemate.drivers.speech.lm import arpa, template_words, training_sentences
-from placemate.processes.speech.parser import tokens, words_of
+from placemate.runtime.vocabulary import tokens, words_of
 
 RATE = 16000
 CMN_SHIFT = 4.0  # change of the running cepstral mean's c0 that calls for a second pass
@@ -57,13 +57,17 @@ class RecognizerConfig:
 class Hearing:
     """One recognised utterance: text (words of the vocabulary), its posterior confidence,
     its span in seconds from the audio's start, and whether it was accepted as speech in
-    the vocabulary (`rejected` says why not)."""
+    the vocabulary (`rejected` says why not). `answer_ok` is False when the recogniser is
+    not sure enough of it to take a yes or a no from it; `check` is a second recogniser's
+    text of the same audio, when it gave one: a yes or a no counts only if both hear it."""
 
     text: str
     confidence: float
     start: float
     end: float
     rejected: str = ""
+    answer_ok: bool = True
+    check: str | None = None
 
     @property
     def accepted(self) -> bool:

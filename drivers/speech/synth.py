@@ -10,14 +10,14 @@ import random
 import shutil
 import subprocess
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from placemate.processes.speech.phrases import OBJECT_TEMPLATES, ROBOT_TEMPLATES, sentence
 from placemate.runtime.messages import ROBOT_REF, Expression, Ref
+from placemate.runtime.vocabulary import SPOKEN, sentence
 
 RATE = 16000
 # US English voices (the recogniser's model is US English), male and female: those of
@@ -25,6 +25,20 @@ RATE = 16000
 # m2, m4, m7, m8, f1, f3, f4 and most named variants are much harder for it).
 VOICES = ("en-us", "en-us+m1", "en-us+m5", "en-us+m6", "en-us+f2", "en-us+f5", "en-us+klatt2")
 SPEEDS = (145, 165, 185)  # words per minute
+
+# Every English voice espeak-ng ships (its gmw accents) and its standard numbered variants
+# on en-us: the evaluation sets use all of them, none picked by score. (The mbrola voices
+# need the separate mbrola package and are left out.)
+ACCENTS = ("en-us", "en-gb", "en-gb-scotland", "en-gb-x-gbclan", "en-gb-x-rp", "en-gb-x-gbcwmd",
+           "en-029", "en-us-nyc")
+VARIANTS = (*(f"m{i}" for i in range(1, 9)), *(f"f{i}" for i in range(1, 6)), "klatt",
+            *(f"klatt{i}" for i in range(2, 7)))
+ALL_VOICES = (*ACCENTS, *(f"en-us+{v}" for v in VARIANTS))
+ALL_SPEEDS = (130, 160, 190)
+ALL_SNR_DB = (10.0, 15.0, 20.0, 25.0, 30.0)
+# Disjoint parts of the evaluation set: different seeds (so different sentences and noise)
+# and different halves of the unrelated sentences.
+PARTS = {"tuning": 101, "reporting": 202}
 
 # Speech that has nothing to do with placing: must give no expression.
 UNRELATED = (
@@ -121,12 +135,12 @@ class Sample:
 
 def synthesized_set(n: int, objects: Sequence[str], seed: int = 0, snr_db: Sequence[float] = (20.0, 15.0),
              voices: Sequence[str] = VOICES, speeds: Sequence[int] = SPEEDS,
-             unrelated: int = 0) -> list[Sample]:
+             unrelated: int = 0, unrelated_texts: Sequence[str] = UNRELATED) -> list[Sample]:
     """n sentences built from the vocabulary (and `unrelated` ones that must give nothing),
     spoken in turn by every voice at every speed, with noise."""
     rng = random.Random(seed)
-    pool = [Ref(d, ROBOT_REF) for d in ROBOT_TEMPLATES] + [
-        Ref(d, o) for d in OBJECT_TEMPLATES for o in objects
+    pool = [Ref(d, ROBOT_REF) for d in SPOKEN.robot] + [
+        Ref(d, o) for d in SPOKEN.objects for o in objects
     ]
     out: list[Sample] = []
     for i in range(n + unrelated):
@@ -134,10 +148,10 @@ def synthesized_set(n: int, objects: Sequence[str], seed: int = 0, snr_db: Seque
             answer = rng.choice([True, False, None])
             k = rng.choice([0, 1, 1, 2]) if answer is not None else rng.choice([1, 1, 2])
             refs = tuple(dict.fromkeys(rng.sample(pool, k)))
-            text = sentence(answer, refs, rng) or "yes"
+            text = sentence(answer, refs, SPOKEN, rng) or "yes"
             expected = Expression(text, answer, refs)
         else:
-            text = UNRELATED[(i - n) % len(UNRELATED)]
+            text = unrelated_texts[(i - n) % len(unrelated_texts)]
             expected = Expression(text, None, ())
         voice = voices[i % len(voices)]
         speed = speeds[(i // len(voices)) % len(speeds)]
@@ -145,6 +159,16 @@ def synthesized_set(n: int, objects: Sequence[str], seed: int = 0, snr_db: Seque
         audio = with_noise(speak(text, voice, speed), snr, seed=seed * 1000 + i)
         out.append(Sample(text, voice, speed, snr, audio, expected))
     return out
+
+
+def evaluation_set(part: str, n: int, objects: Sequence[str], unrelated: int) -> list[Sample]:
+    """The tuning or reporting part of the synthesised evaluation set: every English voice,
+    three speeds, pink noise at 10 to 30 dB SNR."""
+    if part not in PARTS:
+        raise ValueError(f"part: must be one of {', '.join(PARTS)}; got {part!r}")
+    texts = UNRELATED[0::2] if part == "tuning" else UNRELATED[1::2]
+    return synthesized_set(n, objects, seed=PARTS[part], snr_db=ALL_SNR_DB, voices=ALL_VOICES,
+                           speeds=ALL_SPEEDS, unrelated=unrelated, unrelated_texts=texts)
 
 
 @dataclass
@@ -174,12 +198,11 @@ class Score:
         return self.cpu_seconds / self.audio_seconds if self.audio_seconds else 0.0
 
 
-def score(samples: Sequence[Sample], recognizer: Any, objects: Sequence[str]) -> Score:
+def score(samples: Sequence[Sample], recognizer: Any, understand: Callable[[str], Expression]) -> Score:
     """Stream every sample through `recognizer` frame by frame, as a microphone would
-    deliver it, parse what it accepts, and compare with the expected expression (the
-    answer and the set of references must both match)."""
-    from placemate.processes.speech.parser import parse
-
+    deliver it, turn what it accepts into an expression with `understand` (the speech
+    process's parser), and compare with the expected expression (the answer and the set of
+    references must both match)."""
     out = Score()
     for s in samples:
         stream = recognizer.stream()
@@ -199,7 +222,7 @@ def score(samples: Sequence[Sample], recognizer: Any, objects: Sequence[str]) ->
                 continue
             heard.append(h.text + (" (rejected)" if h.rejected else ""))
             if h.accepted:
-                e = parse(h.text, objects)
+                e = understand(h.text)
                 affirm = e.affirm if e.affirm is not None else affirm
                 refs.update(e.refs)
             out.latencies.append(time.perf_counter() - t0)

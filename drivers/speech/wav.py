@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from placemate.drivers.speech import Heard, SceneInfo, WavSpeechConfig, recognizer_config
-from placemate.drivers.speech.recognizer import RATE, Hearing, Recognizer, read_wav
+from placemate.drivers.speech import Heard, SceneInfo, WavSpeechConfig, make_recognizer
+from placemate.drivers.speech.recognizer import RATE, Hearing, read_wav
 
 
 def audio_files(path: str | Path) -> list[Path]:
@@ -40,7 +40,7 @@ class WavSpeech:
         self.cache_dir = cache_dir
         self.synonyms = dict(scene.synonyms)
         self.objects = tuple(scene.objects)
-        self.recognizer = Recognizer(self.objects, self.synonyms, recognizer_config(config), cache_dir)
+        self.recognizer = make_recognizer(config, self.objects, self.synonyms, cache_dir)
         self._lock = threading.Lock()
         self._new_objects: tuple[str, ...] | None = None
         self._stop = threading.Event()
@@ -62,8 +62,7 @@ class WavSpeech:
             new, self._new_objects = self._new_objects, None
         if new is not None:
             self.objects = new
-            self.recognizer = Recognizer(new, self.synonyms, recognizer_config(self.config),
-                                         self.cache_dir)
+            self.recognizer = make_recognizer(self.config, new, self.synonyms, self.cache_dir)
             self.log.info("vocabulary rebuilt for objects %s", ", ".join(new))
 
     def _run(self, on_heard: Callable[[Heard], None]) -> None:
@@ -111,4 +110,4 @@ class WavSpeech:
 
 def _heard(h: Hearing, wall0: float) -> Heard:
     return Heard(h.text, h.confidence, wall0 + h.start, wall0 + max(h.start, h.end),
-                 time.monotonic(), h.rejected)
+                 time.monotonic(), h.rejected, h.answer_ok, h.check)

@@ -1,182 +1,217 @@
-"""`placemate bench speech`: how fast and how well speech becomes expressions.
+"""`placemate bench speech`: every recogniser, side by side, on the same sets.
 
-A synthesised set (espeak-ng, several US voices and speeds, sox noise at 15..30 dB SNR) is
-streamed frame by frame through the recogniser, as a microphone would deliver it. Per
-utterance up to 3 s long:
-- latency: from the arrival of the utterance's last audio frame (the clip's end, or the
-  frame on which the endpointer saw the speech end) to its expression parsed and encoded
-  for the wire;
-- speech end to expression: from the last spoken sound to the same point, so including
-  the endpointer's wait for silence (`vad_window`) in continuous audio;
-- real-time factor: CPU seconds of recognition per second of audio;
-- accuracy: the expression (answer and set of references) equals the one the sentence was
-  built from; and how often unrelated speech gives an expression.
-Baseline, same run, on a subset: pocketsphinx with its full bundled US English language
-model and dictionary, decoding each whole clip after it ends (how a generic offline
-recogniser would be used), then the same parser.
+Two sets, reporting parts only (tuning happened on the other parts; docs/speech.md):
+- synthesised: placing sentences and unrelated ones spoken by every English espeak-ng voice
+  at three speeds, pink noise at 10 to 30 dB SNR (`synth.evaluation_set("reporting")`);
+- real: the recordings in tests/data/audio whose part in `clips.tsv` is `reporting`
+  (single direction words, yes, no; words outside the vocabulary, unrelated sentences,
+  background noise).
+
+Each clip is streamed frame by frame through the recogniser, as a microphone would deliver
+it, then parsed; an answer the recogniser is not sure of is dropped (as the speech process
+does). Per recogniser:
+- accuracy: the expression (answer and set of references) equals the expected one;
+- yes/no: share of sentences with an answer whose answer is right, and how often a "no"
+  (or no answer) became a "yes";
+- unrelated: how often speech outside the vocabulary (or noise) gives an answer or a
+  reference;
+- latency: from the utterance's last audio frame to its expression parsed and encoded;
+  speech end to expression adds the endpointer's wait for silence (synthesised set, whose
+  speech ends 0.3 s before the clip).
+The recognisers are loaded once each, before measuring. pocketsphinx (the previous default)
+is the baseline of the same run.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from tempfile import TemporaryDirectory
 from typing import Any
 
 import numpy as np
 
+from placemate.runtime.messages import Expression
+
 OBJECTS = ("bowl", "fork", "spoon", "cup")
+SYNONYMS = {"box": "robot"}
 SENTENCES = 120
-UNRELATED = 20
-BASELINE_SENTENCES = 30
-MAX_UTTERANCE_S = 3.0
-# An utterance's span also holds the audio before its speech (the pre-roll, from the clip's
-# start here) and the endpointer's slack: 1.2 s, fixed so that the set of utterances measured
-# does not change with the recogniser's pre-roll.
-SPAN_ALLOWANCE_S = 1.2
-TARGET_P50_MS = 150.0
-TARGET_ACCURACY = 0.90
+UNRELATED = 10
+REAL_AUDIO = Path(__file__).resolve().parents[2] / "tests" / "data" / "audio"
+SYNTH_PAD_S = 0.3  # synth pads this much noise after the speech
+TARGETS = {"real_commands": 0.90, "real_unrelated": 1 / 40, "synth_accuracy": 0.90,
+           "synth_yes_no": 0.97, "p50_ms": 250.0, "p99_ms": 600.0}
+
+
+@dataclass(frozen=True)
+class Clip:
+    name: str
+    audio: np.ndarray
+    expected: Expression  # no answer and no reference: must give nothing
+    speech_end: float | None  # s from the clip's start, when known
+
+
+def real_clips(part: str, objects: tuple[str, ...] = OBJECTS) -> list[Clip]:
+    """The real recordings of one part of `clips.tsv`, with the expression each must give."""
+    from placemate.drivers.speech.recognizer import read_wav
+    from placemate.processes.speech.parser import parse
+
+    out = []
+    for line in (REAL_AUDIO / "clips.tsv").read_text().splitlines():
+        if not line.strip() or line.startswith("#"):
+            continue
+        name, said, kind, clip_part = line.split("\t")
+        if clip_part != part:
+            continue
+        expected = parse(said, objects) if kind == "command" else Expression(said, None, ())
+        out.append(Clip(name, read_wav(REAL_AUDIO / name), expected, None))
+    return out
+
+
+def synth_clips(part: str) -> list[Clip]:
+    from placemate.drivers.speech.synth import evaluation_set
+
+    return [Clip(f"{s.voice}/{s.speed}/{s.snr_db:.0f}dB: {s.text}", s.audio, s.expected,
+                 len(s.audio) / 16000.0 - SYNTH_PAD_S)
+            for s in evaluation_set(part, SENTENCES, OBJECTS, UNRELATED)]
 
 
 def _pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
 
 
-def _matches(affirm: bool | None, refs: set[Any], expected: Any) -> bool:
-    return affirm == expected.affirm and refs == set(expected.refs)
-
-
-def run_ours(samples: list[Any], recognizer: Any) -> dict[str, Any]:
+def evaluate(clips: list[Clip], recognizer: Any) -> dict[str, Any]:
+    from placemate.processes.speech.main import sure_of_answer
     from placemate.processes.speech.parser import parse
     from placemate.runtime.messages import Header, encode
 
     latencies: list[float] = []
     speech_to_expr: list[float] = []
-    correct = total = false_expr = unrelated = 0
-    cpu = audio = 0.0
-    for s in samples:
+    right = commands = answers = answers_right = false_yes = false_no = 0
+    unrelated = through = unsure = 0
+    misses: list[str] = []
+    for c in clips:
         stream = recognizer.stream()
         n = stream.frame_samples
-        pcm = s.audio.astype("<i2")
-        speech_end = (len(pcm) / 16000.0) - 0.3  # synth pads 0.3 s of noise after the speech
+        pcm = c.audio.astype("<i2")
         affirm: bool | None = None
         refs: set[Any] = set()
-        c0 = time.process_time()
+        heard: list[str] = []
         for i in range(0, len(pcm), n):
             frame = pcm[i : i + n].tobytes()
             t0 = time.perf_counter()
-            last = i + n >= len(pcm)
             h = stream.push(frame) if len(frame) == 2 * n else None
-            if h is None and last:
+            if h is None and i + n >= len(pcm):
                 h = stream.close(b"" if len(frame) == 2 * n else frame)
             if h is None:
                 continue
-            expr = parse(h.text, OBJECTS) if h.accepted else None
-            if expr is not None:
-                encode(expr, Header(time.time(), "speech", 0))
-                affirm = expr.affirm if expr.affirm is not None else affirm
-                refs.update(expr.refs)
+            heard.append(h.text + (f" ({h.rejected})" if h.rejected else ""))
+            if h.rejected:
+                continue
+            expr = parse(h.text, OBJECTS, SYNONYMS)
+            if not sure_of_answer(expr, h, OBJECTS, SYNONYMS):
+                unsure += 1
+                heard[-1] += " (unsure answer)"
+                continue
+            encode(expr, Header(time.time(), "speech", 0))
             done = time.perf_counter() - t0
-            if h.end - h.start <= MAX_UTTERANCE_S + SPAN_ALLOWANCE_S:
-                latencies.append(done)
+            affirm = expr.affirm if expr.affirm is not None else affirm
+            refs.update(expr.refs)
+            latencies.append(done)
+            if c.speech_end is not None:
                 heard_at = min(len(pcm), i + n) / 16000.0
-                speech_to_expr.append(max(0.0, heard_at - speech_end) + done)
-        cpu += time.process_time() - c0
-        audio += len(pcm) / 16000.0
-        if s.expected.affirm is None and not s.expected.refs:
+                speech_to_expr.append(max(0.0, heard_at - c.speech_end) + done)
+        e = c.expected
+        false_yes += affirm is True and e.affirm is not True
+        false_no += affirm is False and e.affirm is not False
+        if e.affirm is None and not e.refs:
             unrelated += 1
-            false_expr += affirm is not None or bool(refs)
-        else:
-            total += 1
-            correct += _matches(affirm, refs, s.expected)
+            if affirm is not None or refs:
+                through += 1
+                misses.append(f"{c.name} -> {' | '.join(heard)}")
+            continue
+        ok = affirm == e.affirm and refs == set(e.refs)
+        commands += 1
+        right += ok
+        if e.affirm is not None:
+            answers += 1
+            answers_right += affirm == e.affirm
+        if not ok:
+            misses.append(f"{c.name} -> {' | '.join(heard) or '(nothing)'}")
     return {
-        "latency_p50_ms": 1000 * _pct(latencies, 50),
-        "latency_p99_ms": 1000 * _pct(latencies, 99),
-        "speech_end_to_expression_p50_ms": 1000 * _pct(speech_to_expr, 50),
-        "speech_end_to_expression_p99_ms": 1000 * _pct(speech_to_expr, 99),
-        "rtf": cpu / audio if audio else float("nan"),
-        "accuracy": correct / total if total else float("nan"),
-        "false_expression_rate": false_expr / unrelated if unrelated else float("nan"),
-        "utterances": len(latencies),
+        "right": right, "commands": commands, "accuracy": right / commands if commands else 0.0,
+        "answers_right": answers_right, "answers": answers,
+        "yes_no": answers_right / answers if answers else float("nan"),
+        "false_yes": false_yes, "false_no": false_no, "through": through, "unrelated": unrelated, "unsure": unsure,
+        "latency_p50_ms": 1000 * _pct(latencies, 50), "latency_p99_ms": 1000 * _pct(latencies, 99),
+        "speech_end_p50_ms": 1000 * _pct(speech_to_expr, 50),
+        "speech_end_p99_ms": 1000 * _pct(speech_to_expr, 99),
+        "misses": misses,
     }
 
 
-def run_baseline(samples: list[Any]) -> dict[str, Any]:
-    import os
-
-    import pocketsphinx
-
-    from placemate.processes.speech.parser import parse
-
-    model = pocketsphinx.get_model_path()
-    decoder = pocketsphinx.Decoder(
-        hmm=os.path.join(model, "en-us", "en-us"),
-        lm=os.path.join(model, "en-us", "en-us.lm.bin"),
-        dict=os.path.join(model, "en-us", "cmudict-en-us.dict"),
-        loglevel="FATAL",
-    )
-    latencies: list[float] = []
-    correct = 0
-    cpu = audio = 0.0
-    for s in samples:
-        pcm = s.audio.astype("<i2").tobytes()
-        c0, t0 = time.process_time(), time.perf_counter()
-        decoder.start_utt()
-        decoder.process_raw(pcm, full_utt=True)
-        decoder.end_utt()
-        hyp = decoder.hyp()
-        e = parse(hyp.hypstr if hyp is not None else "", OBJECTS)
-        latencies.append(time.perf_counter() - t0)
-        cpu += time.process_time() - c0
-        audio += len(pcm) / 32000.0
-        correct += _matches(e.affirm, set(e.refs), s.expected)
-    return {
-        "latency_p50_ms": 1000 * _pct(latencies, 50),
-        "latency_p99_ms": 1000 * _pct(latencies, 99),
-        "rtf": cpu / audio,
-        "accuracy": correct / len(samples),
-    }
-
-
-def bench() -> dict[str, Any]:
+def recognizers(cache: Path) -> dict[str, Any]:
     from placemate.drivers.speech.recognizer import Recognizer, RecognizerConfig
-    from placemate.drivers.speech.synth import synthesized_set
+    from placemate.drivers.speech.whisper import WhisperConfig, WhisperRecognizer
 
-    t0 = time.perf_counter()
-    samples = synthesized_set(SENTENCES, OBJECTS, seed=21, snr_db=(30.0, 25.0, 20.0, 15.0),
-                              unrelated=UNRELATED)
-    print(f"synthesised {len(samples)} utterances ({SENTENCES} placing sentences, {UNRELATED} "
-          f"unrelated) in {time.perf_counter() - t0:.1f} s")
-    with TemporaryDirectory() as tmp:
+    out: dict[str, Any] = {}
+    for name, build in (
+        ("whisper", lambda: WhisperRecognizer(OBJECTS, SYNONYMS, WhisperConfig(), cache)),
+        ("pocketsphinx", lambda: Recognizer(OBJECTS, SYNONYMS, RecognizerConfig(), cache)),
+    ):
         t0 = time.perf_counter()
-        recognizer = Recognizer(OBJECTS, {"box": "robot"}, RecognizerConfig(), Path(tmp))
-        print(f"vocabulary {len(recognizer.vocabulary)} words; "
-              f"language model built in {time.perf_counter() - t0:.2f} s")
-        ours = run_ours(samples, recognizer)
-    print(f"ours: latency p50 {ours['latency_p50_ms']:.1f} ms, p99 {ours['latency_p99_ms']:.1f} ms "
-          f"(target p50 <= {TARGET_P50_MS:.0f} ms) over {ours['utterances']} utterances <= "
-          f"{MAX_UTTERANCE_S:.0f} s; from the last spoken sound (endpointer wait included) p50 "
-          f"{ours['speech_end_to_expression_p50_ms']:.0f} ms, p99 "
-          f"{ours['speech_end_to_expression_p99_ms']:.0f} ms")
-    print(f"ours: real-time factor {ours['rtf']:.3f}; accuracy {ours['accuracy']:.1%} (target >= "
-          f"{TARGET_ACCURACY:.0%}); unrelated speech giving an expression "
-          f"{ours['false_expression_rate']:.1%}")
-    subset = [s for s in samples if s.expected.affirm is not None or s.expected.refs]
-    base = run_baseline(subset[:BASELINE_SENTENCES])
-    print(f"baseline (full US English LM, decode after the clip ends), {BASELINE_SENTENCES} "
-          f"sentences: latency p50 {base['latency_p50_ms']:.1f} ms, p99 {base['latency_p99_ms']:.1f} ms, "
-          f"real-time factor {base['rtf']:.3f}, accuracy {base['accuracy']:.1%}")
-    print(f"ratio baseline / ours: latency p50 x{base['latency_p50_ms'] / ours['latency_p50_ms']:.1f}, "
-          f"real-time factor x{base['rtf'] / ours['rtf']:.1f}")
-    return {
-        "speech": {
-            "latency_p50_ms": round(ours["latency_p50_ms"], 2),
-            "latency_p99_ms": round(ours["latency_p99_ms"], 2),
-            "rtf": round(ours["rtf"], 4),
-            "accuracy": round(ours["accuracy"], 4),
-            "speech_end_to_expression_p50_ms": round(ours["speech_end_to_expression_p50_ms"], 1),
-            "false_expression_rate": round(ours["false_expression_rate"], 4),
-            "utterances": ours["utterances"],
-            "baseline": {k: round(v, 4) for k, v in base.items()},
-        }
+        out[name] = build()
+        print(f"{name}: loaded in {time.perf_counter() - t0:.2f} s")
+    return out
+
+
+def _line(name: str, r: dict[str, Any], real: dict[str, Any]) -> str:
+    return (f"| {name} | {real['right']}/{real['commands']} | {real['through']}/{real['unrelated']} "
+            f"| {real['false_yes']} / {real['false_no']} | {r['right']}/{r['commands']} ({r['accuracy']:.1%}) "
+            f"| {r['answers_right']}/{r['answers']} | {r['false_yes']} / {r['false_no']} "
+            f"| {r['through']}/{r['unrelated']} | {r['latency_p50_ms']:.0f} / {r['latency_p99_ms']:.0f} "
+            f"| {r['speech_end_p50_ms']:.0f} / {r['speech_end_p99_ms']:.0f} |")
+
+
+def bench(part: str = "reporting") -> dict[str, Any]:
+    t0 = time.perf_counter()
+    synth = synth_clips(part)
+    real = real_clips(part)
+    print(f"{part} part: {len(synth)} synthesised utterances ({SENTENCES} placing, {UNRELATED} "
+          f"unrelated) made in {time.perf_counter() - t0:.1f} s; {len(real)} real clips")
+    results: dict[str, Any] = {}
+    with TemporaryDirectory() as tmp:
+        for name, rec in recognizers(Path(tmp)).items():
+            t0 = time.perf_counter()
+            results[name] = {"synth": evaluate(synth, rec), "real": evaluate(real, rec)}
+            print(f"{name}: measured in {time.perf_counter() - t0:.0f} s")
+    print("| recognizer | real commands right | real unrelated/noise giving an expression "
+          "| real false yes / no | synth accuracy | synth yes/no right | synth false yes / no "
+          "| synth unrelated giving an expression | latency after the last audio p50 / p99 ms "
+          "| speech end to expression p50 / p99 ms |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for name, r in results.items():
+        print(_line(name, r["synth"], r["real"]))
+    for name, r in results.items():
+        for where in ("real", "synth"):
+            for m in r[where]["misses"]:
+                print(f"  {name} {where} miss: {m}")
+    best = results["whisper"]
+    checks = {
+        "real commands >= 90%": best["real"]["accuracy"] >= TARGETS["real_commands"],
+        "real unrelated <= 1 in 40": best["real"]["through"] / max(1, best["real"]["unrelated"])
+        <= TARGETS["real_unrelated"],
+        "no real false yes/no": best["real"]["false_yes"] + best["real"]["false_no"] == 0,
+        "synth accuracy >= 90%": best["synth"]["accuracy"] >= TARGETS["synth_accuracy"],
+        "synth yes/no >= 97%": best["synth"]["yes_no"] >= TARGETS["synth_yes_no"],
+        "no synth \"no\" heard as \"yes\"": best["synth"]["false_yes"] == 0,
+        "speech end to expression p50 <= 250 ms": best["synth"]["speech_end_p50_ms"] <= TARGETS["p50_ms"],
+        "speech end to expression p99 <= 600 ms": best["synth"]["speech_end_p99_ms"] <= TARGETS["p99_ms"],
     }
+    for what, ok in checks.items():
+        print(f"whisper target {what}: {'met' if ok else 'MISSED'}")
+    return {"speech": {name: {where: {k: (round(v, 4) if isinstance(v, float) else v)
+                                      for k, v in r[where].items() if k != "misses"}
+                              for where in ("synth", "real")}
+                       for name, r in results.items()}}

@@ -1,4 +1,4 @@
-"""`placemate parse TEXT [--json]` and `placemate hear AUDIO [--json]` (DESIGN §8).
+"""`placemate parse TEXT [--json]` and `placemate hear AUDIO [--json]` (docs/speech.md).
 
 Object names come from `--objects`, else from a deploy file's scene (`--deploy`), else the
 default scene. `--json` prints `{"text", "affirm", "refs": [{"dir", "ref"}]}` per utterance,
@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from placemate.drivers.speech import RECOGNIZERS
 from placemate.runtime.config import DEFAULT_OBJECTS, ConfigError, SceneConfig, load_deploy
 from placemate.runtime.messages import ROBOT_REF, Expression
 
@@ -66,22 +67,53 @@ def cmd_parse(argv: list[str]) -> int:
     return 0
 
 
-def cmd_hear(argv: list[str]) -> int:
-    p = _parser("hear", "recognise (pocketsphinx) and parse one audio file or a folder of clips")
-    p.add_argument("audio", help="a WAV file (any rate, mono or stereo) or a folder of them")
-    a = p.parse_args(argv)
-    from placemate.drivers.speech.recognizer import Recognizer, RecognizerConfig, read_wav
-    from placemate.drivers.speech.wav import audio_files
+def _report(h: Any, where: str, objects: list[str], synonyms: dict[str, str], as_json: bool) -> None:
+    """One heard utterance, as the speech process would take it."""
+    from placemate.processes.speech.main import sure_of_answer
     from placemate.processes.speech.parser import parse
 
+    expr = parse(h.text, objects, synonyms) if not h.rejected else Expression(h.text, None, ())
+    unsure = not sure_of_answer(expr, h, objects, synonyms)
+    if unsure:  # as the speech process does: the robot may ask again
+        expr = Expression(h.text, None, ())
+    if as_json:
+        print(json.dumps(_plain(expr)), flush=True)
+    else:
+        note = f" (rejected: {h.rejected})" if h.rejected else ""
+        note += " (an answer too unsure to take)" if unsure else ""
+        print(f"{where}: {_human(expr, note)}", flush=True)
+
+
+def cmd_hear(argv: list[str]) -> int:
+    p = _parser("hear", "recognise and parse audio files, or a live microphone")
+    p.add_argument("audio", nargs="?", default="",
+                   help="a WAV file (any rate, mono or stereo) or a folder of them")
+    p.add_argument("--mic", nargs="?", const="", default=None, metavar="DEVICE",
+                   help="listen to a microphone (index or part of its name; none: the default "
+                        "input) and print each utterance as it is heard, until Ctrl-C")
+    p.add_argument("--recognizer", choices=RECOGNIZERS, default=RECOGNIZERS[0],
+                   help="which recogniser (docs/speech.md compares them)")
+    a = p.parse_args(argv)
+    if (a.mic is None) == (not a.audio):
+        p.error("give an audio file or folder, or --mic [DEVICE]")
     objects, synonyms = _scene(a)
+    if a.mic is not None:
+        return _hear_mic(a, objects, synonyms)
+    from placemate.drivers.speech import WavSpeechConfig, make_recognizer
+    from placemate.drivers.speech.recognizer import read_wav
+    from placemate.drivers.speech.wav import audio_files
+
     try:
         files = audio_files(a.audio)
     except ValueError as e:
         print(f"placemate hear: {str(e).removeprefix('path: ')}", file=sys.stderr)
         return 2
-    recognizer = Recognizer(objects, synonyms, RecognizerConfig(),
-                            Path(".placemate") / "cache" / "speech")
+    config = WavSpeechConfig(path=a.audio, recognizer=a.recognizer)
+    try:
+        recognizer = make_recognizer(config, objects, synonyms, Path(".placemate") / "cache" / "speech")
+    except ValueError as e:
+        print(f"placemate hear: {e}", file=sys.stderr)
+        return 2
     for f in files:
         try:
             samples = read_wav(f)
@@ -93,12 +125,35 @@ def cmd_hear(argv: list[str]) -> int:
             nothing = Expression("", None, ())
             print(json.dumps(_plain(nothing)) if a.json else f"{f.name}: nothing heard")
         for h in heard:
-            expr = parse(h.text, objects, synonyms) if h.accepted else Expression(h.text, None, ())
-            if a.json:
-                print(json.dumps(_plain(expr)))
-            else:
-                note = f" (rejected: {h.rejected})" if h.rejected else ""
-                print(f"{f.name} {h.start:.2f}-{h.end:.2f} s: {_human(expr, note)}")
+            _report(h, f"{f.name} {h.start:.2f}-{h.end:.2f} s", objects, synonyms, a.json)
+    return 0
+
+
+def _hear_mic(a: argparse.Namespace, objects: list[str], synonyms: dict[str, str]) -> int:
+    import logging
+    import threading
+    import time
+
+    from placemate.drivers.speech import MicSpeechConfig, SceneInfo, make_speech
+    from placemate.runtime.config import TableConfig
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    scene = SceneInfo(objects={o: (0.0, 0.0) for o in objects}, table=TableConfig(), synonyms=synonyms)
+    try:
+        driver = make_speech(MicSpeechConfig(device=a.mic, recognizer=a.recognizer), scene,
+                             Path(".placemate") / "cache" / "speech")
+    except ValueError as e:
+        print(f"placemate hear: {e}", file=sys.stderr)
+        return 2
+    t0 = time.time()
+    driver.start(lambda h: _report(h, f"{h.start - t0:.2f}-{h.end - t0:.2f} s", objects, synonyms,
+                                   a.json))
+    try:
+        threading.Event().wait()  # until Ctrl-C
+    except KeyboardInterrupt:
+        pass
+    finally:
+        driver.close()
     return 0
 
 

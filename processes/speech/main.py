@@ -1,26 +1,41 @@
 """The speech process: utterances in (from a driver), `speech/utterance` and
-`language/expression` out for each one (DESIGN §1, §4).
+`language/expression` out for each one (docs/speech.md).
 
 Object names come from the deploy file's scene and then from `scene` messages; the held
 object's name (and "it"'s position) is the attentive reference `robot`. An utterance the
 recogniser judged outside the vocabulary is published as an utterance but gives no
-expression. The robot's questions (`planner/action`) are spoken with espeak-ng
-(`voice = "device" | "files" | "off"`); anything heard while the robot speaks is its own
-voice and is dropped.
+expression; so does one holding a yes or a no the recogniser is not sure of (counted as
+`unsure`: a misheard "yes" is the worst error, and the robot may ask again). The robot's
+questions (`planner/action`) are spoken with espeak-ng (`voice = "device" | "files" |
+"off"`); anything heard while the robot speaks is its own voice and is dropped.
 """
 
 from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from placemate.drivers.speech import Heard, SimSpeechConfig, TextSpeechConfig, WavSpeechConfig
+from placemate.drivers.speech import (
+    Heard,
+    MicSpeechConfig,
+    SimSpeechConfig,
+    TextSpeechConfig,
+    WavSpeechConfig,
+)
 from placemate.processes.speech.parser import parse
 from placemate.runtime.config import ConfigError
-from placemate.runtime.messages import ROBOT_REF, Action, Header, Scene, TrialControl, Utterance
+from placemate.runtime.messages import (
+    ROBOT_REF,
+    Action,
+    Expression,
+    Header,
+    Scene,
+    TrialControl,
+    Utterance,
+)
 from placemate.runtime.node import Node
 from placemate.runtime.process import Context, ProcessSpec, Stop
 
@@ -44,6 +59,20 @@ class SpeechOptions:
         for spoken, name in self.synonyms.items():
             if not spoken.strip() or not isinstance(name, str) or not name.strip():
                 raise ValueError(f"synonyms.{spoken}: needs a spoken name and an object name")
+
+
+def sure_of_answer(expression: Expression, h: Heard | Any, objects: Sequence[str],
+                   synonyms: Mapping[str, str]) -> bool:
+    """False when `expression` holds a yes or a no the recogniser is not sure of: too low a
+    score, or a second recogniser that heard the opposite answer in the same audio (one
+    that heard no answer does not object: it misses short answers more often than it
+    turns them round)."""
+    if expression.affirm is None:
+        return True
+    if not h.answer_ok:
+        return False
+    second = parse(h.check[:4096], objects, synonyms).affirm if h.check else None
+    return second is None or second == expression.affirm
 
 
 class Listener:
@@ -74,7 +103,11 @@ class Listener:
         if h.rejected:
             self.counts["rejected"] += 1
             return
-        self.node.publish(parse(h.text[:4096], self.objects, self.synonyms))
+        expression = parse(h.text[:4096], self.objects, self.synonyms)
+        if not sure_of_answer(expression, h, self.objects, self.synonyms):
+            self.counts["unsure"] += 1
+            return
+        self.node.publish(expression)
         self.counts["expressions"] += 1
         self.latencies.append(time.monotonic() - h.audio_end)
         del self.latencies[:-1000]
@@ -131,15 +164,17 @@ def start(ctx: Context) -> Stop | None:
         driver.close()
         if voice is not None:
             voice.close()
-        ctx.log.info("heard %d utterances, %d expressions, %d rejected, %d own voice",
-                     listener.counts["utterances"], listener.counts["expressions"],
-                     listener.counts["rejected"], listener.counts["own_voice"])
+        ctx.log.info("heard %d utterances, %d expressions, %d rejected, %d unsure answers, "
+                     "%d own voice", listener.counts["utterances"], listener.counts["expressions"],
+                     listener.counts["rejected"], listener.counts["unsure"],
+                     listener.counts["own_voice"])
 
     return stop
 
 
 SPEC = ProcessSpec(
     options=SpeechOptions,
-    drivers={"sim": SimSpeechConfig, "text": TextSpeechConfig, "wav": WavSpeechConfig},
+    drivers={"sim": SimSpeechConfig, "text": TextSpeechConfig, "wav": WavSpeechConfig,
+             "mic": MicSpeechConfig},
     start=start,
 )

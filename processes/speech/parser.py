@@ -1,11 +1,16 @@
-"""The language parser: one utterance's text -> an `Expression` (DESIGN §3, §4; thesis §III-D).
+"""The language parser: one utterance's text -> an `Expression` (thesis §III-D).
 
-Pure: no bus, no I/O. Two passes. The first turns words into a short list of items
-(an affirmation, a negation, a direction, an object, a conjunction, an unknown word);
-the second joins directions to the objects they refer to. A direction with no object
-refers to the held object's current position (`ref = "robot"`, the attentive model).
-Directions are the person's, who faces the robot across the table: left = -y,
-right = +y, front ("closer to me") = +x, behind ("further", "toward you") = -x.
+Pure: no bus, no I/O. The words and what they mean are the shared vocabulary
+(`placemate.runtime.vocabulary`); the parser decides how they combine. Two passes. The
+first turns words into a short list of items (an affirmation, a negation, a direction, an
+object, a conjunction, an unknown word); the second joins directions to the objects they
+refer to. A direction with no object refers to the held object's current position
+(`ref = "robot"`, the attentive model).
+
+"left on the X", "right on the X" and "in front on the X" mean "of the X": recognisers
+that write what they hear often write "of" as "on" (measured: most of Whisper's misses on
+"right of the X"), which outweighs "right on the X" meaning "exactly on it"; say "on top
+of the X" for that.
 
 "right" means a direction or "correct" by context: "to the right", "right of the
 spoon", "more right" and a bare "right" are directions; "right there", "that's right",
@@ -14,169 +19,50 @@ spoon", "more right" and a bare "right" are directions; "right there", "that's r
 
 from __future__ import annotations
 
-import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from placemate.runtime.messages import ROBOT_REF, Expression, Ref
+from placemate.runtime.vocabulary import (
+    AFFIRM,
+    AND,
+    CLOSER,
+    DIR,
+    DIR_OBJ,
+    DIR_ROBOT,
+    FILLERS,
+    FURTHER,
+    NOT,
+    OBJ,
+    PHRASES,
+    object_phrases,
+    tokens,
+    word_set,
+)
 
 MAX_REFS = 16
 # Unknown words allowed between a direction and its object ("left of the big red spoon").
 MAX_GAP = 3
 
-# Item kinds of the first pass.
-AFFIRM = "affirm"  # value: "yes" | "no"
-NOT = "not"
-DIR = "dir"  # value: a direction; object optional (none -> robot)
-DIR_OBJ = "dir_obj"  # value: a direction; needs an object, dropped without one
-DIR_ROBOT = "dir_robot"  # value: a direction; complete, relative to the held object
-CLOSER = "closer"  # near the object that follows, else front (closer to the person)
-FURTHER = "further"  # behind, unless it only intensifies the next direction
-OBJ = "obj"  # value: a canonical object name (or "robot")
-AND = "and"
+# Item kinds of the first pass besides the vocabulary's meanings.
 BREAK = "break"  # a clause boundary: punctuation
 OTHER = "other"  # a word the parser does not know
 
-# Phrases, matched longest first. Words are after contraction expansion ("that's" ->
-# "that is", "isn't" -> "is not").
-PHRASES: dict[tuple[str, ...], tuple[str, str]] = {
-    # affirmation
-    ("yes",): (AFFIRM, "yes"),
-    ("yeah",): (AFFIRM, "yes"),
-    ("yep",): (AFFIRM, "yes"),
-    ("yup",): (AFFIRM, "yes"),
-    ("correct",): (AFFIRM, "yes"),
-    ("exactly",): (AFFIRM, "yes"),
-    ("perfect",): (AFFIRM, "yes"),
-    ("good",): (AFFIRM, "yes"),
-    ("great",): (AFFIRM, "yes"),
-    ("affirmative",): (AFFIRM, "yes"),
-    ("that", "is", "it"): (AFFIRM, "yes"),
-    ("this", "is", "it"): (AFFIRM, "yes"),
-    ("there", "you", "go"): (AFFIRM, "yes"),
-    ("spot", "on"): (AFFIRM, "yes"),
-    # negation
-    ("no",): (AFFIRM, "no"),
-    ("nope",): (AFFIRM, "no"),
-    ("nah",): (AFFIRM, "no"),
-    ("wrong",): (AFFIRM, "no"),
-    ("incorrect",): (AFFIRM, "no"),
-    ("negative",): (AFFIRM, "no"),
-    ("not", "there"): (AFFIRM, "no"),
-    ("not", "here"): (AFFIRM, "no"),
-    ("not", "quite"): (AFFIRM, "no"),
-    ("not", "that"): (AFFIRM, "no"),
-    ("not", "it"): (AFFIRM, "no"),
-    ("the", "other", "way"): (AFFIRM, "no"),
-    ("other", "way"): (AFFIRM, "no"),
-    ("not",): (NOT, ""),
-    # left / right, also as the robot sees them ("your left" is the person's right)
-    ("left",): (DIR, "left"),
-    ("leftward",): (DIR, "left"),
-    ("leftwards",): (DIR, "left"),
-    ("my", "left"): (DIR, "left"),
-    ("my", "right"): (DIR, "right"),
-    ("your", "left"): (DIR, "right"),
-    ("your", "right"): (DIR, "left"),
-    ("rightward",): (DIR, "right"),
-    ("rightwards",): (DIR, "right"),
-    # front: toward the person
-    ("in", "front"): (DIR, "front"),
-    ("front",): (DIR, "front"),
-    ("closer", "to", "me"): (DIR_ROBOT, "front"),
-    ("nearer", "to", "me"): (DIR_ROBOT, "front"),
-    ("toward", "me"): (DIR_ROBOT, "front"),
-    ("towards", "me"): (DIR_ROBOT, "front"),
-    ("my", "way"): (DIR_ROBOT, "front"),
-    ("closer",): (CLOSER, ""),
-    ("nearer",): (CLOSER, ""),
-    # behind: away from the person, toward the robot
-    ("behind",): (DIR, "behind"),
-    ("in", "back", "of"): (DIR, "behind"),
-    ("further", "from", "me"): (DIR_ROBOT, "behind"),
-    ("farther", "from", "me"): (DIR_ROBOT, "behind"),
-    ("away", "from", "me"): (DIR_ROBOT, "behind"),
-    ("further", "away"): (DIR_ROBOT, "behind"),
-    ("farther", "away"): (DIR_ROBOT, "behind"),
-    ("toward", "you"): (DIR_ROBOT, "behind"),
-    ("towards", "you"): (DIR_ROBOT, "behind"),
-    ("closer", "to", "you"): (DIR_ROBOT, "behind"),
-    ("nearer", "to", "you"): (DIR_ROBOT, "behind"),
-    ("further",): (FURTHER, ""),
-    ("farther",): (FURTHER, ""),
-    ("back",): (FURTHER, ""),
-    # on
-    ("on", "top", "of"): (DIR_OBJ, "on"),
-    ("on",): (DIR_OBJ, "on"),
-    ("onto",): (DIR_OBJ, "on"),
-    ("at",): (DIR_OBJ, "on"),
-    # near
-    ("near",): (DIR_OBJ, "near"),
-    ("nearby",): (DIR_OBJ, "near"),
-    ("next", "to"): (DIR_OBJ, "near"),
-    ("beside",): (DIR_OBJ, "near"),
-    ("by",): (DIR_OBJ, "near"),
-    ("close", "to"): (DIR_OBJ, "near"),
-    ("around",): (DIR_OBJ, "near"),
-    ("alongside",): (DIR_OBJ, "near"),
-    # the current position as a reference ("near there")
-    ("there",): (OBJ, ROBOT_REF),
-    ("here",): (OBJ, ROBOT_REF),
-    ("and",): (AND, ""),
-    ("but",): (AND, ""),
-    ("then",): (AND, ""),
-}
-
-def _words(text: str) -> frozenset[str]:
-    return frozenset(text.split())
-
-
-# Words that carry no meaning of their own here; skipped without breaking a phrase.
-FILLERS = _words(
-    "a an the of to from it is this that its my your side edge part bit little more much "
-    "slightly just please put place move go set down over towards toward some lot tiny "
-    "very um uh er oh okay ok so now maybe i think try"
-)
-
 # Words that make the next direction a correction of the held object's position.
-MODIFIERS = _words("little bit more slightly tiny")
+MODIFIERS = word_set("little bit more slightly tiny")
 
 # What "right" means depends on its neighbours (see the module docstring).
-RIGHT_DIR_BEFORE = _words(
+RIGHT_DIR_BEFORE = word_set(
     "the to more bit little slightly further farther go move towards toward and then very"
 )
 RIGHT_DIR_AFTER = frozenset(["of", "side", "hand"])
 RIGHT_AFFIRM_AFTER = frozenset(["there", "here", "now"])
-RIGHT_AFFIRM_BEFORE = _words(
+RIGHT_AFFIRM_BEFORE = word_set(
     "is are all exactly quite yes yeah yep yup correct perfect good great"
 )
-RIGHT_INTENSIFIES = _words(
-    "next in on by beside near behind at over above below under against onto alongside"
+RIGHT_INTENSIFIES = word_set(
+    "next in by beside near behind at over above below under against onto alongside"
 )
-
-# The words the parser knows: for the recogniser's vocabulary.
-VOCABULARY: frozenset[str] = frozenset(
-    {w for phrase in PHRASES for w in phrase} | FILLERS | {"right", "all"}
-)
-
-_CONTRACTIONS = (
-    (re.compile(r"\b(that|it|there|here|what|this)'s\b"), r"\1 is"),
-    (re.compile(r"\b(\w+)n't\b"), r"\1 not"),
-    (re.compile(r"\bcan not\b"), "cannot"),
-    (re.compile(r"\b(you|we|they)'re\b"), r"\1 are"),
-    (re.compile(r"\b(i)'m\b"), r"\1 am"),
-    (re.compile(r"\balright\b"), "all right"),
-)
-_TOKEN = re.compile(r"[a-z]+|[,.;:!?]")
-
-
-def tokens(text: str) -> list[str]:
-    """Lower-case words, contractions expanded, clause punctuation kept as ","."""
-    t = text.lower().replace("\u2019", "'").replace("_", " ").replace("-", " ")
-    for pattern, repl in _CONTRACTIONS:
-        t = pattern.sub(repl, t)
-    t = t.replace("'", "")
-    return ["," if tok in ",.;:!?" else tok for tok in _TOKEN.findall(t)]
 
 
 @dataclass(frozen=True)
@@ -184,23 +70,6 @@ class _Item:
     kind: str
     value: str
     modified: bool = False  # after "a little", "more", ...: attentive unless an object follows
-
-
-def _object_phrases(
-    objects: Iterable[str], synonyms: Mapping[str, str] | None
-) -> dict[tuple[str, ...], str]:
-    """Token sequences naming each object (its name, its plural, its synonyms)."""
-    names: dict[tuple[str, ...], str] = {}
-    pairs = [(o, o) for o in objects] + list((synonyms or {}).items())
-    for spoken, canonical in pairs:
-        words = tuple(w for w in tokens(spoken) if w != ",")
-        if not words:
-            continue
-        names[words] = canonical
-        names[(*words[:-1], words[-1] + "s")] = canonical
-        if words[-1].endswith(("s", "sh", "ch", "x")):
-            names[(*words[:-1], words[-1] + "es")] = canonical
-    return names
 
 
 def _right(words: Sequence[str], i: int) -> _Item | None:
@@ -265,6 +134,14 @@ def _is_direction(item: _Item) -> bool:
     return item.kind in (DIR, DIR_OBJ, DIR_ROBOT, CLOSER, FURTHER)
 
 
+def _on_as_of(items: list[_Item]) -> list[_Item]:
+    """Drop the "on" of "left on the cup", "right on the cup" (see the module docstring)."""
+    return [it for j, it in enumerate(items)
+            if not (it == _Item(DIR_OBJ, "on") and 0 < j < len(items) - 1
+                    and items[j - 1].kind == DIR and items[j - 1].value in ("left", "right", "front")
+                    and items[j + 1].kind == OBJ)]
+
+
 def _object_after(items: Sequence[_Item], j: int) -> tuple[str | None, int]:
     """The object that directly follows index j (allowing a few unknown words), its index."""
     gap = 0
@@ -326,7 +203,7 @@ def parse(
     """Parse one utterance. `objects` are the scene's object names; `synonyms` maps other
     spoken names to them (e.g. {"mug": "cup"}; a synonym may map to "robot" for the held
     object). Unknown words are ignored; nothing known gives affirm None and no refs."""
-    items = _items(tokens(text), _object_phrases(objects, synonyms))
+    items = _on_as_of(_items(tokens(text), object_phrases(objects, synonyms)))
     affirm: bool | None = None
     refs: list[Ref] = []
     negate_next = False
@@ -347,10 +224,3 @@ def parse(
             negate_next = False
     return Expression(text=text, affirm=affirm, refs=tuple(refs[:MAX_REFS]))
 
-
-def words_of(objects: Iterable[str], synonyms: Mapping[str, str] | None = None) -> set[str]:
-    """Every word the parser can use for this scene: the recogniser's vocabulary."""
-    out = set(VOCABULARY)
-    for phrase in _object_phrases(objects, synonyms):
-        out.update(phrase)
-    return out

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from placemate.drivers.sim.person import PersonParams, SimulatedPerson
-from placemate.processes.planner.model import Grid
+from placemate.runtime.grid import Grid
 from placemate.runtime.messages import (
     ROBOT_REF,
     Action,
@@ -68,9 +68,15 @@ def test_text_driver_publishes_utterances_and_expressions(system: System, tmp_pa
     assert stats["rejected_total"] == 0 and "plate" in stats["objects"]
 
 
-def test_wav_driver_recognises_the_real_recordings(system: System) -> None:
-    system.deploy["processes"]["speech"] = {"driver": "wav", "path": str(AUDIO), "realtime": False,
-                                            "loop": True, "gap": 0.0}
+@pytest.mark.parametrize("recognizer", ["whisper", "pocketsphinx"])
+def test_wav_driver_recognises_the_real_recordings(system: System, tmp_path: Path,
+                                                   recognizer: str) -> None:
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    for name in ("fc_right.wav", "ps_forever_input_2_16k.wav", "tflm_no_1000ms.wav", "tflm_yes_1000ms.wav"):
+        shutil.copy(AUDIO / name, clips / name)
+    system.deploy["processes"]["speech"] = {"driver": "wav", "path": str(clips), "realtime": False,
+                                            "loop": True, "gap": 0.0, "recognizer": recognizer}
     system.start("speech")
     system.open()
     utterances = system.inbox(Utterance)
@@ -81,10 +87,16 @@ def test_wav_driver_recognises_the_real_recordings(system: System) -> None:
     assert expressions.get(lambda e: e.text == "no", timeout=15).affirm is False
     assert expressions.get(lambda e: e.text == "yes", timeout=15).affirm is True
     # "feels like these days go on forever" (3.4 s, the only clip longer than 2 s) is published
-    # as an utterance, its expression is not: it is outside the vocabulary.
+    # as an utterance and says nothing about placing: pocketsphinx rejects it as outside its
+    # vocabulary, Whisper writes the words said, which hold no answer and no reference.
     forever = utterances.get(lambda u: u.end - u.start > 2.0, timeout=15)
-    assert not [e for e in expressions.messages() if e.text == forever.text]
-    assert system.stats("speech")["rejected"] >= 1
+    if recognizer == "pocketsphinx":
+        assert not [e for e in expressions.messages() if e.text == forever.text]
+        assert system.stats("speech")["rejected"] >= 1
+    else:
+        assert forever.text == "feels like these days go on forever"
+        said = expressions.get(lambda e: e.text == forever.text, timeout=15)
+        assert said.affirm is None and said.refs == ()
 
 
 def scenario(goal_cell: tuple[int, int], **person: float) -> Scenario:

@@ -12,6 +12,7 @@ import pytest
 
 from placemate.drivers.speech.recognizer import Recognizer, RecognizerConfig
 from placemate.drivers.speech.synth import SPEEDS, VOICES, score, synthesized_set
+from placemate.processes.speech.parser import parse
 
 OBJECTS = ("bowl", "fork", "spoon", "cup")
 
@@ -27,7 +28,7 @@ def test_synthesised_sentences_are_recognised_and_parsed(tmp_path: Path) -> None
     assert len({s.voice for s in samples}) == len(VOICES) >= 5
     assert len({s.speed for s in samples}) == len(SPEEDS) >= 3
     recognizer = Recognizer(OBJECTS, {"box": "robot"}, RecognizerConfig(), tmp_path)
-    result = score(samples, recognizer, OBJECTS)
+    result = score(samples, recognizer, lambda text: parse(text, OBJECTS))
     print(f"\nexpression accuracy {result.accuracy:.1%} ({result.correct}/{result.total}); "
           f"unrelated speech giving an expression {result.false_expression_rate:.1%} "
           f"({result.false_expressions}/{result.unrelated}); real-time factor {result.rtf:.3f}")

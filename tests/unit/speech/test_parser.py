@@ -1,5 +1,6 @@
 """The language parser: a table of sentences with their expected expressions, and the
-phrase generator's sentences parsing back to what they were built from."""
+phrasebooks' sentences (the speech tests' and the simulated person's) parsing back to what
+they were built from."""
 
 from __future__ import annotations
 
@@ -7,9 +8,9 @@ import random
 
 import pytest
 
-from placemate.processes.speech.parser import parse, tokens, words_of
-from placemate.processes.speech.phrases import OBJECT_TEMPLATES, ROBOT_TEMPLATES, sentence
+from placemate.processes.speech.parser import parse
 from placemate.runtime.messages import DIRECTIONS, ROBOT_REF, Expression, Ref
+from placemate.runtime.vocabulary import PLAIN, SPOKEN, Phrasebook, sentence, spoken_name, tokens, words_of
 
 OBJECTS = ("bowl", "fork", "spoon", "cup")
 SYNONYMS = {"mug": "cup", "dish": "bowl", "box": ROBOT_REF}
@@ -101,7 +102,15 @@ TABLE: list[tuple[str, bool | None, list[tuple[str, str]]]] = [
     ("to the right there", None, [("right", R)]),
     ("right next to the cup", None, [("near", "cup")]),
     ("right in front of the fork", None, [("front", "fork")]),
-    ("right on the bowl", None, [("on", "bowl")]),
+    ("right on the bowl", None, [("right", "bowl")]),  # "of" written as "on"
+    # "of" written as "on" by an open-vocabulary recogniser
+    ("left on the bowl", None, [("left", "bowl")]),
+    ("to the right on the cup", None, [("right", "cup")]),
+    ("in front on the fork", None, [("front", "fork")]),
+    ("left, on the cup", None, [("left", R), ("on", "cup")]),
+    # numbers and "stop" say nothing about placing
+    ("three three four six nine two", None, []),
+    ("stop", None, []),
     ("yes right there", True, []),
     ("more right", None, [("right", R)]),
     # unrelated sentences
@@ -154,13 +163,13 @@ def test_words_of_includes_scene_objects() -> None:
 @pytest.mark.timeout(30)
 def test_generated_sentences_parse_back() -> None:
     rng = random.Random(7)
-    refs_pool = [Ref(d, R) for d in ROBOT_TEMPLATES] + [
-        Ref(d, o) for d in OBJECT_TEMPLATES for o in OBJECTS
+    refs_pool = [Ref(d, R) for d in SPOKEN.robot] + [
+        Ref(d, o) for d in SPOKEN.objects for o in OBJECTS
     ]
     for _ in range(3000):
         answer = rng.choice([True, False, None])
         refs = tuple(dict.fromkeys(rng.sample(refs_pool, rng.choice([0, 1, 1, 2, 3]))))
-        text = sentence(answer, refs, rng)
+        text = sentence(answer, refs, SPOKEN, rng)
         if text is None:
             assert answer is None and not refs
             continue
@@ -170,12 +179,32 @@ def test_generated_sentences_parse_back() -> None:
             assert (got.affirm, set(got.refs)) == (answer, set(refs)), variant
 
 
-def test_the_simulated_persons_sentences_parse_to_what_it_meant() -> None:
-    """The contract with drivers/person.py: every sentence the person can say, typed or
-    heard without punctuation, parses to the person's answer and references."""
-    import itertools
+@pytest.mark.parametrize("book", [SPOKEN, PLAIN], ids=["spoken", "plain"])
+def test_every_wording_of_a_phrasebook_parses_alone(book: Phrasebook) -> None:
+    for words in book.yes + book.yes_before_refs:
+        assert parse(words, OBJECTS).affirm is True, words
+    for words in book.no:
+        assert parse(words, OBJECTS).affirm is False, words
+    for d, wordings in book.robot.items():
+        for words in wordings:
+            assert parse(words, OBJECTS).refs == (Ref(d, R),), words
+    for d, templates in book.objects.items():
+        for template in templates:
+            words = template.format(spoken_name("salt_shaker"))
+            assert parse(words, ("salt_shaker",)).refs == (Ref(d, "salt_shaker"),), words
 
-    from placemate.drivers.sim.person import sentence as person_sentence
+
+def test_without_a_random_generator_a_sentence_takes_the_first_wordings() -> None:
+    refs = (Ref("left", "spoon"), Ref("near", "cup"), Ref("front", R))
+    assert sentence(True, refs, SPOKEN) == "yes, to the left of the spoon and near the cup and closer to me"
+    assert sentence(False, refs[2:], PLAIN) == "no, a little closer to me"
+    assert sentence(None, (), PLAIN) is None
+
+
+def test_the_simulated_persons_sentences_parse_to_what_it_meant() -> None:
+    """Every sentence the simulated person can say (the `PLAIN` phrasebook), typed or heard
+    without punctuation, parses to the person's answer and references."""
+    import itertools
 
     refs_pool = [Ref(d, R) for d in ("left", "right", "front", "behind")] + [
         Ref(d, o) for d in DIRECTIONS for o in OBJECTS
@@ -184,7 +213,7 @@ def test_the_simulated_persons_sentences_parse_to_what_it_meant() -> None:
     for answer in (True, False, None):
         for k in (0, 1, 2):
             for refs in itertools.permutations(refs_pool, k):
-                text = person_sentence(answer, refs)
+                text = sentence(answer, refs, PLAIN)
                 if text is None:
                     continue
                 for variant in (text, text.replace(",", "")):

@@ -145,8 +145,15 @@ def test_not_a_wav_file_is_a_clear_error(tmp_path: Path) -> None:
         read_wav(bad)
 
 
+FOUR_CLIPS = ("fc_right.wav", "ps_forever_input_2_16k.wav", "tflm_no_1000ms.wav", "tflm_yes_1000ms.wav")
+
+
 def test_wav_driver_plays_a_folder_of_clips(tmp_path: Path) -> None:
-    config = WavSpeechConfig(path=str(AUDIO), realtime=False)
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    for name in FOUR_CLIPS:
+        shutil.copy(AUDIO / name, clips / name)
+    config = WavSpeechConfig(path=str(clips), realtime=False, recognizer="pocketsphinx")
     scene = SceneInfo(objects={o: (0.5, 0.5) for o in OBJECTS}, table=TableConfig(), synonyms=SYNONYMS)
     driver = make_speech(config, scene, tmp_path)
     heard: list[Heard] = []
