@@ -1,1 +1,1 @@
-"""Tracking: skeleton frames in, pointing targets on the table out (DESIGN §1, §3)."""
+"""Tracking: skeleton frames in, pointing targets on the table out (docs/tracking.md)."""

@@ -1,5 +1,6 @@
-"""`placemate bench tracking`: frames per second of the tracker on one core, and the latency
-from a skeleton frame arriving at the process to its pointing message being published.
+"""`placemate bench tracking [--driver camera]`: frames per second of the tracker on one core,
+and the latency from a skeleton frame arriving at the process to its pointing message being
+published. With `--driver camera`: the camera driver on a real video (see `_camera`).
 
 Baselines measured in the same run: for throughput, encoding and decoding the frame's
 skeleton message (what the bus costs per frame anyway); for latency, frames that are
@@ -119,7 +120,101 @@ def _latency(frames: list[Any]) -> dict[str, Any]:
     return {"tracked": tracked, "baseline": baseline, "delivered": received.is_set()}
 
 
-def bench() -> dict[str, Any]:
+CAMERA_FRAMES = 100  # per pass; two passes each of raw MediaPipe and the driver, interleaved
+CAMERA_SIZE = (640, 480)
+CLIP = ".placemate/cache/musicalgestures/dancer.avi"  # the camera tests fetch it from PyPI
+
+
+def _camera() -> dict[str, Any]:
+    """The camera driver's per-frame path (BGR frame -> MediaPipe Pose -> skeleton in the
+    Kinect frame -> pointing tracker) beside raw MediaPipe (`Pose.process` on the same frames,
+    already RGB), on one core, the clip's frames scaled to 640x480. Each side runs twice,
+    interleaved, with a fresh model per pass; the faster pass of each is reported. The clip
+    has no pointing gesture, so latency is per frame up to the tracker's result, which is
+    where a pointing is published."""
+    import os
+    from pathlib import Path
+
+    import cv2
+
+    from placemate.drivers.kinect import CameraKinectConfig
+    from placemate.drivers.kinect.camera import Intrinsics, PoseModel, landmarks_to_joints
+    from placemate.processes.tracking.pointing import PointingTracker, TrackingOptions
+    from placemate.runtime.config import TableConfig
+
+    clip = Path(__file__).resolve().parents[2] / CLIP
+    if not clip.is_file():
+        raise SystemExit(f"bench tracking --driver camera: no clip at {clip}; the camera tests fetch it "
+                         "(`.venv/bin/python -m pytest tests/unit/tracking/test_tracking_camera.py`)")
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, MediaPipe's threads too
+    cap = cv2.VideoCapture(str(clip))
+    frames: list[Any] = []
+    while len(frames) < CAMERA_FRAMES:
+        ok, image = cap.read()
+        if not ok:
+            break
+        frames.append(cv2.resize(image, CAMERA_SIZE))
+    cap.release()
+    rgb = [cv2.cvtColor(f, cv2.COLOR_BGR2RGB) for f in frames]
+    k = Intrinsics.for_image(CameraKinectConfig(), *CAMERA_SIZE)
+
+    def raw_pass() -> list[float]:
+        from mediapipe.python.solutions import pose as mp_pose
+
+        model = mp_pose.Pose(static_image_mode=False, model_complexity=1, smooth_landmarks=True)
+        times = []
+        for image in rgb:
+            t0 = time.perf_counter()
+            model.process(image)
+            times.append(time.perf_counter() - t0)
+        model.close()
+        return times
+
+    def driver_pass() -> tuple[list[float], int]:
+        model = PoseModel()
+        tracker = PointingTracker(TrackingOptions(), TableConfig().size)
+        times, found = [], 0
+        for i, image in enumerate(frames):
+            t0 = time.perf_counter()
+            landmarks = model.landmarks(image)
+            skeleton = None if landmarks is None else landmarks_to_joints(*landmarks, k)
+            if skeleton is not None:
+                tracker.update(i / 25, *skeleton)
+                found += 1
+            times.append(time.perf_counter() - t0)
+        model.close()
+        return times, found
+
+    raw, drv = [], []
+    found = 0
+    for _ in range(2):
+        raw.append(raw_pass())
+        times, found = driver_pass()
+        drv.append(times)
+    raw_best, drv_best = min(raw, key=sum), min(drv, key=sum)
+    raw_fps, drv_fps = len(frames) / sum(raw_best), len(frames) / sum(drv_best)
+    ms = [v * 1e3 for v in drv_best]
+    raw_ms = [v * 1e3 for v in raw_best]
+    p50, p99 = statistics.median(ms), _percentile(ms, 0.99)
+    r50, r99 = statistics.median(raw_ms), _percentile(raw_ms, 0.99)
+    print(f"camera driver: {drv_fps:.1f} frames/s on one core at {CAMERA_SIZE[0]}x{CAMERA_SIZE[1]} "
+          f"({found}/{len(frames)} frames with a skeleton; target >= 25 frames/s)")
+    print(f"baseline raw MediaPipe Pose (full model) on the same frames: {raw_fps:.1f} frames/s; "
+          f"the driver runs at {drv_fps / raw_fps:.2f}x its rate (target >= 0.90x)")
+    print(f"frame -> tracker result: p50 {p50:.1f} ms, p99 {p99:.1f} ms; "
+          f"raw MediaPipe per frame: p50 {r50:.1f} ms, p99 {r99:.1f} ms")
+    return {"tracking_camera": {
+        "fps": round(drv_fps, 2), "p50_ms": round(p50, 2), "p99_ms": round(p99, 2), "skeletons": found,
+        "frames": len(frames), "baseline_raw_fps": round(raw_fps, 2),
+        "baseline_raw_p50_ms": round(r50, 2), "baseline_raw_p99_ms": round(r99, 2),
+    }}
+
+
+def bench(driver: str = "sim") -> dict[str, Any]:
+    if driver == "camera":
+        return _camera()
+    if driver != "sim":
+        raise SystemExit(f"bench tracking: --driver must be sim or camera, got {driver!r}")
     frames = _frames(FPS_FRAMES)
     tp = _throughput(frames)
     print(f"tracker: {tp['fps']:.0f} frames/s on one core ({tp['pointed']:.0%} of frames pointing); "

@@ -1,4 +1,5 @@
-"""`placemate track RECORDING [--json]`: where the arms point in a skeleton recording."""
+"""`placemate track RECORDING [--json]`: where the arms point in a skeleton recording or a video
+(a video goes through the camera driver's MediaPipe Pose, every frame)."""
 
 from __future__ import annotations
 
@@ -115,9 +116,45 @@ def track_file(
     }
 
 
+def track_video(
+    path: str, camera: Any, options: TrackingOptions, table_size: tuple[float, float], max_frames: int = 0
+) -> dict[str, Any]:
+    """`track_file` for a video: `camera` (a CameraKinectConfig) gives the intrinsics."""
+    from dataclasses import replace
+
+    from placemate.drivers.kinect import CAMERA_OPTICAL
+    from placemate.drivers.kinect.camera import video_skeletons
+
+    tracker = PointingTracker(options, table_size)
+    results: list[FrameResult] = []
+    frames = without = 0
+    t = 0.0
+    for t, skeleton in video_skeletons(replace(camera, video=path, realtime=False), max_frames):
+        frames += 1
+        if skeleton is None:
+            without += 1
+            continue
+        results.append(tracker.update(t, *skeleton))
+    pointing = [
+        {"t": round(r.t, 3), "arm": r.pointing.arm, "target": [round(v, 4) for v in r.pointing.target],
+         "origin": [round(v, 4) for v in r.pointing.origin], "confidence": round(r.pointing.confidence, 3)}
+        for r in results if r.pointing is not None
+    ]
+    return {
+        "recording": path,
+        "format": "video",
+        "sensor_frame": CAMERA_OPTICAL.name,
+        "frames": frames,
+        "skeletons": frames - without,
+        "duration": round(t, 3),
+        "gestures": gestures(results, options.steady_speed),
+        "pointing": pointing,
+    }
+
+
 def cli(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="placemate track", description=__doc__)
-    ap.add_argument("recording", help="a .jsonl, .mcap, Kinect v2 .csv or NTU .skeleton file")
+    ap.add_argument("recording", help="a .jsonl, .mcap, Kinect v2 .csv or NTU .skeleton file, or a video")
     ap.add_argument("--json", action="store_true", help="print the result as one JSON object")
     ap.add_argument("--format", default="auto", choices=("auto", "jsonl", "csv", "ntu", "mcap"))
     ap.add_argument("--body", type=int, default=0, help="NTU files: which body (0 = first)")
@@ -125,14 +162,19 @@ def cli(argv: list[str]) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a deploy-file key (with --deploy)")
     ap.add_argument("--ray", choices=("shoulder", "elbow"), help="the ray's start joint")
+    ap.add_argument("--max-frames", type=int, default=0, help="a video: stop after this many frames")
     a = ap.parse_args(argv)
 
     from dataclasses import replace
+    from pathlib import Path
 
+    from placemate.drivers.kinect import CameraKinectConfig
+    from placemate.drivers.kinect.camera import VIDEO_SUFFIXES
     from placemate.drivers.kinect.formats import RecordingError
     from placemate.runtime.config import ConfigError, TableConfig, load_deploy
 
     options, table = TrackingOptions(), TableConfig()
+    camera = CameraKinectConfig()
     try:
         if a.deploy:
             deploy = load_deploy(a.deploy, a.set)
@@ -140,9 +182,14 @@ def cli(argv: list[str]) -> int:
             for p in deploy.processes.values():
                 if isinstance(p.options, TrackingOptions):
                     options = p.options
+                if isinstance(p.driver_config, CameraKinectConfig):
+                    camera = p.driver_config
         if a.ray:
             options = replace(options, ray=a.ray)
-        out = track_file(a.recording, a.format, options, table.size, a.body)
+        if Path(a.recording).suffix.lower() in VIDEO_SUFFIXES:
+            out = track_video(a.recording, camera, options, table.size, a.max_frames)
+        else:
+            out = track_file(a.recording, a.format, options, table.size, a.body)
     except (RecordingError, ConfigError) as e:
         print(f"placemate track: {e}", file=sys.stderr)
         return 2
@@ -152,6 +199,8 @@ def cli(argv: list[str]) -> int:
         return 0
     print(f"{out['recording']}: {out['frames']} frames over {out['duration']:.2f} s "
           f"({out['format']}, {out['sensor_frame']} frame)")
+    if "skeletons" in out:
+        print(f"a skeleton in {out['skeletons']} of {out['frames']} frames")
     if not spans:
         print("no arm is raised to point in this recording")
     for g in spans:

@@ -1,5 +1,5 @@
 """The tracking process: skeleton frames from a Kinect driver in; `kinect/skeleton` for every
-frame and `gesture/pointing` while an arm points at the table out (DESIGN §1, §4).
+frame and `gesture/pointing` while an arm points at the table out (docs/tracking.md).
 
 `stats/tracking` adds `frames` and `pointings` published, and `backlog` / `max_backlog`:
 frames the driver has handed over that the loop has not yet handled (now / at most)."""
@@ -11,9 +11,9 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
-from placemate.drivers.kinect import FileKinectConfig, SimKinectConfig
+from placemate.drivers.kinect import BusKinectConfig, CameraKinectConfig, FileKinectConfig, SimKinectConfig
 from placemate.processes.tracking.pointing import PointingTracker, TrackingOptions
-from placemate.runtime.messages import MAX_COORD, Action, Skeleton, TrialControl
+from placemate.runtime.messages import MAX_COORD, Action, Pointing, Skeleton, TrialControl
 from placemate.runtime.node import Node
 from placemate.runtime.process import Context, ProcessSpec, Stop
 
@@ -47,7 +47,8 @@ class TrackingLoop:
     def handle(
         self, t: float, user: int, joints: Mapping[str, tuple[float, float, float]],
         confidence: Mapping[str, float],
-    ) -> None:
+    ) -> Pointing | None:
+        """The frame's pointing, if any, after publishing it and the skeleton."""
         result = self.tracker.update(t, joints, confidence)
         self.frames += 1
         if result.pointing is not None:  # first: the planner waits for it, viewers do not
@@ -55,16 +56,18 @@ class TrackingLoop:
             self.pointed_at = time.perf_counter()
             self.pointings += 1
         self.node.publish(wire_skeleton(user, joints, confidence))
+        return result.pointing
 
 
 def start(ctx: Context) -> Stop | None:
-    from placemate.drivers.kinect import KinectFrame, PersonDriven, make_kinect
+    from placemate.drivers.kinect import Counting, KinectFrame, PersonDriven, ShowsPointing, make_kinect
 
     tracker = PointingTracker(ctx.options, ctx.deploy.table.size)
     loop = TrackingLoop(ctx.node, tracker)
     objects = {o.name: o.xy for o in ctx.deploy.scene.objects}
     driver: Any = make_kinect(
-        ctx.driver, extrinsic=tracker.extrinsic, table=ctx.deploy.table, objects=objects, log=ctx.log
+        ctx.driver, extrinsic=tracker.extrinsic, table=ctx.deploy.table, objects=objects, node=ctx.node,
+        log=ctx.log,
     )
     if isinstance(driver, PersonDriven):
         ctx.node.subscribe(TrialControl, lambda msg, _h: driver.on_trial(msg))
@@ -76,7 +79,9 @@ def start(ctx: Context) -> Stop | None:
 
     def handle(f: KinectFrame) -> None:
         nonlocal max_backlog
-        loop.handle(f.t, f.user, f.joints, f.confidence)
+        pointing = loop.handle(f.t, f.user, f.joints, f.confidence)
+        if isinstance(driver, ShowsPointing):
+            driver.show_pointing(pointing)
         max_backlog = max(max_backlog, handed - loop.frames)
 
     def on_frame(f: KinectFrame) -> None:  # on the driver's thread
@@ -84,8 +89,14 @@ def start(ctx: Context) -> Stop | None:
         handed += 1
         ctx.node.post(lambda: handle(f))
 
-    ctx.node.serve_stats(lambda: {"frames": loop.frames, "pointings": loop.pointings,
-                                  "backlog": handed - loop.frames, "max_backlog": max_backlog})
+    def stats() -> dict[str, Any]:
+        out = {"frames": loop.frames, "pointings": loop.pointings,
+               "backlog": handed - loop.frames, "max_backlog": max_backlog}
+        if isinstance(driver, Counting):  # e.g. the camera's frames dropped while the model ran
+            out.update(driver.counts())
+        return out
+
+    ctx.node.serve_stats(stats)
 
     ctx.log.info("source frame: %s; ray from the %s", driver.frame.description, tracker.options.ray)
     driver.start(on_frame)
@@ -99,6 +110,7 @@ def start(ctx: Context) -> Stop | None:
 
 SPEC = ProcessSpec(
     options=TrackingOptions,
-    drivers={"sim": SimKinectConfig, "file": FileKinectConfig},
+    drivers={"sim": SimKinectConfig, "file": FileKinectConfig, "bus": BusKinectConfig,
+             "camera": CameraKinectConfig},
     start=start,
 )
