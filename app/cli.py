@@ -1,4 +1,4 @@
-"""`placemate`: one entry point, subcommands a robotics user would look for (DESIGN §8)."""
+"""`placemate`: one entry point, subcommands a robotics user would look for (docs/architecture.md)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ AREA_COMMANDS = {
     "eval": ("placemate.app.eval_cli", "run the thesis's evaluation (in-process or --runtime)"),
     "parse": ("placemate.processes.speech.cli", "what the language parser makes of a sentence"),
     "hear": ("placemate.processes.speech.cli", "recognise and parse one audio file"),
-    "track": ("placemate.processes.tracking.cli", "pointing targets found in a skeleton recording"),
+    "track": ("placemate.processes.tracking.cli", "pointing targets found in a skeleton recording or a video"),
+    "calibrate": ("placemate.processes.tracking.calibrate", "the camera's pose on the table from an ArUco marker"),
     "faces": ("placemate.processes.face.cli", "render the face library (--sheet out.png)"),
     "certs": ("placemate.app.certs", "generate a CA and one TLS certificate per process (deploy/secure.toml)"),
 }
@@ -28,7 +29,7 @@ BENCHES = {
     "tracking": "placemate.processes.tracking.bench",
     "speech": "placemate.processes.speech.bench",
     "arm": "placemate.processes.arm.bench",
-    "display": "placemate.processes.face.bench",
+    "face": "placemate.processes.face.bench",
     "pipeline": "placemate.app.bench_pipeline",
 }
 DEFAULT_DEPLOY = "sim"
@@ -46,13 +47,13 @@ def _deploy_args(p: argparse.ArgumentParser, positional: bool = True) -> None:
 def cmd_run(a: argparse.Namespace) -> int:
     from placemate.runtime.process import run
 
-    return run(a.name, a.deploy, a.set, a.run_dir, a.parent_pid)
+    return run(a.name, a.deploy, a.set, a.run_dir, a.parent_pid, a.state_dir)
 
 
 def cmd_up(a: argparse.Namespace) -> int:
     from placemate.runtime.supervisor import up
 
-    return up(a.deploy, a.set, a.run_dir, a.host)
+    return up(a.deploy, a.set, a.run_dir, a.host, a.state_dir)
 
 
 def cmd_check(a: argparse.Namespace) -> int:
@@ -61,12 +62,15 @@ def cmd_check(a: argparse.Namespace) -> int:
     except ConfigError as e:
         print(f"{a.deploy}: {e}", file=sys.stderr)
         return 2
-    from placemate.runtime.bus import link_warnings
+    from placemate.runtime.checks import check
 
+    findings = check(deploy, a.host)
+    for f in findings:
+        print(f"{a.deploy}: {'' if f.error else 'warning: '}{f}", file=sys.stderr)
+    if any(f.error for f in findings):
+        return 2
     procs = ", ".join(f"{n} ({p.driver or '-'})" for n, p in deploy.processes.items())
     print(f"{a.deploy}: ok; namespace {deploy.ns}; processes: {procs}")
-    for warning in link_warnings(deploy.bus):
-        print(f"{a.deploy}: warning: {warning}", file=sys.stderr)
     return 0
 
 
@@ -78,9 +82,16 @@ def _client(deploy_path: str, sets: Sequence[str], name: str) -> Any:
 
 
 def cmd_status(a: argparse.Namespace) -> int:
+    import dataclasses
+
+    from placemate.runtime.node import Node
     from placemate.runtime.supervisor import query_status
 
-    node, _ = _client(a.deploy, a.set, "status")
+    deploy = load_deploy(a.deploy, a.set)
+    # a client of the router only: a peer would also link to every process, and closing a
+    # link to a stopped one takes seconds
+    bus = dataclasses.replace(deploy.bus, mode="client", listen=()) if deploy.bus.mode == "peer" else deploy.bus
+    node = Node(f"status-{os.getpid()}", deploy.ns, bus)
     try:
         status = query_status(node, timeout=a.timeout)
     finally:
@@ -92,11 +103,17 @@ def cmd_status(a: argparse.Namespace) -> int:
     if a.json:
         print(json.dumps(status, indent=2))
         return 0
-    print(f"{'process':<10} {'state':<9} {'pid':>7} {'restarts':>8} {'uptime':>8}  rejected")
+    print(f"{'process':<10} {'state':<13} {'pid':>7} {'restarts':>8} {'uptime':>8}  rejected")
     for name, s in status.items():
         rej = s.get("rejected_total", "-")
-        print(f"{name:<10} {s['state']:<9} {s['pid'] or '-':>7} {s['restarts']:>8} "
-              f"{s['uptime']:>7.1f}s  {rej}")
+        line = (f"{name:<10} {s['state']:<13} {s['pid'] or '-':>7} {s['restarts']:>8} "
+                f"{s['uptime']:>7.1f}s  {rej}")
+        if s["state"] == "not answering":
+            ago = s.get("answered_ago")
+            line += "  (never answered)" if ago is None else f"  (last answered {ago:.1f} s ago)"
+        print(line)
+        for fault in s.get("faults", []):  # what a process reports it cannot do (a full disk)
+            print(f"{'':<10} fault: {fault}")
     return 0
 
 
@@ -170,7 +187,7 @@ def _wait_for_peers(node: Any, timeout: float) -> None:
 
 def cmd_bench(a: argparse.Namespace) -> int:
     mod = importlib.import_module(BENCHES[a.name])
-    result: dict[str, Any] = mod.bench()
+    result: dict[str, Any] = mod.bench(driver=a.driver) if a.driver else mod.bench()
     if a.json:
         with open(a.json, "w") as f:
             json.dump(result, f, indent=2)
@@ -190,10 +207,21 @@ def cmd_demo(a: argparse.Namespace) -> int:
     return int(demo(a))
 
 
+def _face_drawer() -> Callable[[str, int], bytes] | None:
+    """The face for the Foxglove `/face` channel, if the foxglove extra is installed."""
+    try:
+        import foxglove  # noqa: F401
+    except ImportError:
+        return None
+    from placemate.processes.viz.face import FaceJpegs
+
+    return FaceJpegs()
+
+
 def cmd_record(a: argparse.Namespace) -> int:
     from placemate.runtime.recording import record
 
-    return int(record(a))
+    return int(record(a, _face_drawer()))
 
 
 def cmd_replay(a: argparse.Namespace) -> int:
@@ -203,9 +231,9 @@ def cmd_replay(a: argparse.Namespace) -> int:
 
 
 def cmd_export(a: argparse.Namespace) -> int:
-    from placemate.runtime.recording import export_json
+    from placemate.runtime.recording import export
 
-    return int(export_json(a))
+    return int(export(a, _face_drawer() if a.foxglove else None))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -219,16 +247,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("up", cmd_up, "run the supervisor and every process of a deploy file")
     _deploy_args(p)
-    p.add_argument("--run-dir", default="", help="folder for logs and state (default .placemate/runs/<time>)")
+    p.add_argument("--run-dir", default="", help="folder for this run's logs (default .placemate/runs/<time>)")
+    p.add_argument("--state-dir", default="", help="folder for what outlives a run: checkpoints, caches "
+                                                   "(default .placemate/state/<deploy>-<robot>-<digest>)")
     p.add_argument("--host", default=os.environ.get("PLACEMATE_HOST", ""),
                    help="run only the processes whose `host` is this (and those that name none)")
     p = add("run", cmd_run, "run one process (what the supervisor starts)")
     p.add_argument("name")
     _deploy_args(p, positional=False)
-    p.add_argument("--run-dir", default="")
+    p.add_argument("--run-dir", default="", help="the run folder (logs, outputs)")
+    p.add_argument("--state-dir", default="", help="what outlives a run (checkpoints, caches); "
+                                                   "default .placemate/state/<deploy>-<robot>-<digest>")
     p.add_argument("--parent-pid", type=int, default=0, help=argparse.SUPPRESS)
-    p = add("check", cmd_check, "validate a deploy file (exit 2 naming the bad key)")
+    p = add("check", cmd_check, "validate a deploy file and what it names on this machine (exit 2 naming the bad key)")
     _deploy_args(p)
+    p.add_argument("--host", default=os.environ.get("PLACEMATE_HOST", ""),
+                   help="check as `placemate up --host` would run here")
     p = add("status", cmd_status, "what the supervisor reports")
     _deploy_args(p, positional=False)
     p.add_argument("--json", action="store_true")
@@ -245,6 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("bench", cmd_bench, "run a benchmark and print its figures")
     p.add_argument("name", choices=sorted(BENCHES))
     p.add_argument("--json", default="")
+    p.add_argument("--driver", default="",
+                   help="arm: pybullet (the default) or franka; tracking: sim (the default) or camera")
     p = add("trial", cmd_trial, "run trials with the simulated person on a running system")
     p.add_argument("--config", default="GYR-HF")
     p.add_argument("--task", default="simple", choices=["simple", "complex"])
@@ -272,9 +308,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait-for", action="append", default=[], metavar="PROCESS",
                    help="wait for this process's liveliness before replaying")
     _deploy_args(p, positional=False)
-    p = add("export", cmd_export, "write an MCAP recording as JSON lines")
+    p = add("export", cmd_export, "write an MCAP recording as JSON lines, or with Foxglove channels")
     p.add_argument("mcap")
     p.add_argument("out")
+    p.add_argument("--foxglove", action="store_true",
+                   help="write OUT as MCAP: the recording plus Foxglove channels (docs/foxglove.md)")
+    _deploy_args(p, positional=False)
     for name, (_, help_) in AREA_COMMANDS.items():
         sub.add_parser(name, help=help_, add_help=False)
     return ap
