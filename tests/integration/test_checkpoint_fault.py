@@ -6,6 +6,8 @@ prints under its row)."""
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from placemate.runtime.messages import TrialControl, TrialEvent
@@ -23,7 +25,11 @@ def test_an_unwritable_checkpoint_leaves_the_planner_serving_and_reports_the_fau
     events = system.inbox(TrialEvent)
     system.publish(TrialControl(cmd="start", trial=7, config="GYR-HF", task="simple"))
     events.get(lambda e: e.trial == 7 and e.kind == "started", timeout=20)
+    # the start's checkpoint is written just after the event goes out: ask until it has failed
+    deadline = time.monotonic() + 10
     stats = system.stats("planner")
+    while not stats.get("faults") and time.monotonic() < deadline:
+        stats = system.stats("planner")
     assert stats["trial"] == 7, stats
     (fault,) = stats["faults"]
     assert "planner-trial.json" in fault and "Is a directory" in fault, fault
