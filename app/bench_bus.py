@@ -6,7 +6,9 @@ Beside them, the other ways of getting samples to a loop thread that were measur
 node (issue 20), with the same codec and handlers: `queue`, the node before (a callback on
 zenoh's receiving thread per key puts each payload on a bounded SimpleQueue the loop waits
 on) and `fifo`, one wildcard subscriber into zenoh's FifoChannel (like the node's
-RingChannel, but a full channel blocks zenoh's receiving thread instead of dropping).
+RingChannel, but a full channel blocks zenoh's receiving thread instead of dropping). They
+publish as the node does (express, sensor frames batched), and the designs take turns, block
+by block and burst window by burst window, so that load from elsewhere hits all alike.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import zenoh
 from placemate.runtime.bus import open_session
 from placemate.runtime.config import BusConfig
 from placemate.runtime.messages import JOINT_NAMES, ArmCommand, Header, Skeleton, decode, encode
-from placemate.runtime.node import Node
+from placemate.runtime.node import STREAM_TYPES, Node
 
 ROUND_TRIPS = 3000
 BLOCK = 300
@@ -66,9 +68,10 @@ class QueueLoop:
 
     def publish(self, msg: Any, *, suffix: str) -> None:
         pub = self.pubs.get(suffix)
-        if pub is None:
+        if pub is None:  # express or batched as the node's would be
             pub = self.pubs[suffix] = self.session.declare_publisher(
-                f"{NS}/{suffix}", express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+                f"{NS}/{suffix}", express=type(msg) not in STREAM_TYPES,
+                congestion_control=zenoh.CongestionControl.BLOCK)
         self.seq += 1
         pub.put(encode(msg, Header(time.time(), self.name, self.seq)))
 
@@ -320,10 +323,17 @@ def measure(side: Side, rtts: list[float]) -> None:
             rtts.append(rtt)
 
 
-def throughput(side: Side) -> tuple[float, int]:
-    t0 = time.perf_counter()
-    total = sum(side.window() for _ in range(BURST // WINDOW))
-    return total / (time.perf_counter() - t0), BURST - total
+def throughput(sides: dict[str, Side]) -> dict[str, tuple[float, int]]:
+    """Each design's messages per second and messages lost, its windows interleaved with the
+    others' (as the round trips are) so that load from elsewhere hits all alike."""
+    took = dict.fromkeys(sides, 0.0)
+    arrived = dict.fromkeys(sides, 0)
+    for _ in range(BURST // WINDOW):
+        for d, side in sides.items():
+            t0 = time.perf_counter()
+            arrived[d] += side.window()
+            took[d] += time.perf_counter() - t0
+    return {d: (arrived[d] / took[d], BURST - arrived[d]) for d in sides}
 
 
 def bench() -> dict[str, Any]:
@@ -345,7 +355,7 @@ def bench() -> dict[str, Any]:
         for _ in range(ROUND_TRIPS // BLOCK):
             for d, side in sides.items():
                 measure(side, rtts[d])
-        rates = {d: throughput(side) for d, side in sides.items()}
+        rates = throughput(sides)
         for side in sides.values():
             side.close()
         figures = {}

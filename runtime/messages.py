@@ -1,4 +1,4 @@
-"""The wire contract v1 (docs/messages.md): every message as a frozen dataclass, one msgpack codec.
+"""The wire contract v1.1 (docs/messages.md): every message as a frozen dataclass, one msgpack codec.
 
 Each message type knows its key (relative to the namespace) and how to turn itself into a
 plain map and back. Decoding validates everything it reads and raises `MessageError`
@@ -7,14 +7,14 @@ naming the offending field; nothing else escapes `decode`.
 
 from __future__ import annotations
 
-import functools
+import base64
 import math
-import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, Protocol, TypeVar
 
 import msgpack
+import msgspec
 import numpy as np
 
 WIRE_VERSION = 1
@@ -24,6 +24,7 @@ MAX_ITEMS = 64
 MAX_CELLS = 1 << 16
 MAX_COORD = 1e3
 MAX_PAYLOAD = 1 << 20
+MAX_JPEG = 256 << 10  # a camera image: 640x480 views are tens of KB at the quality sent
 
 JOINT_NAMES = (
     "head",
@@ -230,9 +231,11 @@ def _plain(v: Any, where: str, depth: int = 0) -> Any:
 # --- header ---
 
 
-@dataclass(frozen=True)
-class Header:
-    """The fields every message carries: version, publish time, publisher, sequence."""
+class Header(msgspec.Struct, frozen=True, gc=False):
+    """The fields every message carries: version, publish time, publisher, sequence.
+
+    A frozen msgspec struct rather than a dataclass: two are built per message (when it is
+    published and when it is decoded), and a struct is built ~15x faster."""
 
     stamp: float
     src: str
@@ -360,6 +363,30 @@ class Pointing:
 
 
 @dataclass(frozen=True)
+class CameraImage:
+    """The tracking camera's view as one JPEG, the skeleton and the pointing ray drawn on it."""
+
+    width: int
+    height: int
+    jpeg: bytes
+    KEY: ClassVar[str] = "camera/image"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"width": self.width, "height": self.height, "jpeg": self.jpeg}
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> CameraImage:
+        jpeg = _get(m, "jpeg", "")
+        if not isinstance(jpeg, bytes):
+            raise MessageError("jpeg", f"expected bytes, got {type(jpeg).__name__}")
+        if not 4 <= len(jpeg) <= MAX_JPEG or not jpeg.startswith(b"\xff\xd8"):
+            raise MessageError("jpeg", f"must be a JPEG (starting FF D8) of at most {MAX_JPEG} bytes; "
+                               f"got {len(jpeg)} bytes")
+        return cls(width=_int(_get(m, "width", ""), "width", 1, 8192),
+                   height=_int(_get(m, "height", ""), "height", 1, 8192), jpeg=jpeg)
+
+
+@dataclass(frozen=True)
 class Utterance:
     text: str
     confidence: float
@@ -415,7 +442,7 @@ class Expression:
 
     @classmethod
     def from_wire(cls, m: Mapping[str, Any]) -> Expression:
-        refs = _list(_get(m, "refs", ""), "refs", 16)
+        refs = _list(m.get("refs", []), "refs", 16)  # optional: absent = no relation
         return cls(
             text=_str(_get(m, "text", ""), "text", MAX_TEXT_LEN),
             affirm=_opt_bool(_get(m, "affirm", ""), "affirm"),
@@ -454,6 +481,25 @@ def mask_array(data: bytes, shape: tuple[int, int]) -> np.ndarray:
     return np.frombuffer(data, dtype=np.uint8).reshape(shape).astype(bool)
 
 
+GRID_ORDER = "row-major"  # cell [ix, iy] is index ix * Gy + iy
+
+
+def _check_geometry(table: Mapping[str, Any], size: tuple[float, float], grid: tuple[int, int]) -> None:
+    """The optional `origin`, `cell` and `order` of a scene's table: what size and grid imply."""
+    origin = table.get("origin")
+    if origin is not None and _vec(origin, "table.origin", 2) != (0.0, 0.0):
+        raise MessageError("table.origin", "the grid starts at the table frame's origin: must be [0, 0]")
+    cell = table.get("cell")
+    if cell is not None:
+        dx, dy = _vec(cell, "table.cell", 2, 100.0)
+        want = (size[0] / grid[0], size[1] / grid[1])
+        if not (math.isclose(dx, want[0], rel_tol=1e-4) and math.isclose(dy, want[1], rel_tol=1e-4)):
+            raise MessageError("table.cell", f"must be size / grid = [{want[0]}, {want[1]}]")
+    order = table.get("order")
+    if order is not None:
+        _choice(order, "table.order", (GRID_ORDER,))
+
+
 @dataclass(frozen=True)
 class Scene:
     size: tuple[float, float]
@@ -465,8 +511,13 @@ class Scene:
     KEY: ClassVar[str] = "scene"
 
     def to_wire(self) -> dict[str, Any]:
+        gx, gy = self.grid
+        # The grid's geometry spelled out (v1.1), so a client needs no other source for the
+        # cell <-> point mapping: derived from size and grid, checked against them on decode.
+        table = {"size": list(self.size), "grid": list(self.grid), "origin": [0.0, 0.0],
+                 "cell": [self.size[0] / gx, self.size[1] / gy], "order": GRID_ORDER}
         return {
-            "table": {"size": list(self.size), "grid": list(self.grid)},
+            "table": table,
             "objects": [o.to_wire() for o in self.objects],
             "held": self.held,
             "reachable": self.reachable,
@@ -481,6 +532,7 @@ class Scene:
         gx, gy = _cell(_get(table, "grid", "table."), "table.grid")
         if gx < 1 or gy < 1 or gx * gy > MAX_CELLS:
             raise MessageError("table.grid", f"must be at least 1x1 and at most {MAX_CELLS} cells")
+        _check_geometry(table, (size[0], size[1]), (gx, gy))
         objects = []
         for i, o in enumerate(_list(_get(m, "objects", ""), "objects")):
             om = _map(o, f"objects[{i}]")
@@ -558,7 +610,9 @@ class Belief:
         )
 
 
-ACTION_KINDS = ("wait", "hover", "place")
+# "home" (v1.1): the trial's step limit is reached; the robot takes the object home and
+# the trial ends aborted
+ACTION_KINDS = ("wait", "hover", "place", "home")
 
 
 @dataclass(frozen=True)
@@ -569,6 +623,10 @@ class Action:
     cell: tuple[int, int] | None
     xy: tuple[float, float] | None
     question: str | None
+    # v1.1, optional: what the robot says before its question, and for a hover or place at
+    # the nearest cell the arm reaches, the cell the belief holds the goal to be in
+    say: str | None = None
+    unreachable: tuple[int, int] | None = None
     KEY: ClassVar[str] = "planner/action"
 
     def to_wire(self) -> dict[str, Any]:
@@ -579,6 +637,8 @@ class Action:
             "cell": None if self.cell is None else list(self.cell),
             "xy": None if self.xy is None else list(self.xy),
             "question": self.question,
+            "say": self.say,
+            "unreachable": None if self.unreachable is None else list(self.unreachable),
         }
 
     @classmethod
@@ -586,8 +646,11 @@ class Action:
         kind = _choice(_get(m, "kind", ""), "kind", ACTION_KINDS)
         cell = _opt_cell(_get(m, "cell", ""), "cell")
         xy = _opt_xy(_get(m, "xy", ""), "xy")
-        if kind != "wait" and (cell is None or xy is None):
+        if kind in ("hover", "place") and (cell is None or xy is None):
             raise MessageError("cell", f"a {kind} needs a cell and an xy")
+        unreachable = _opt_cell(m.get("unreachable"), "unreachable")
+        if unreachable is not None and kind not in ("hover", "place"):
+            raise MessageError("unreachable", f"only a hover or a place has one, not a {kind}")
         return cls(
             trial=_int(_get(m, "trial", ""), "trial", 0),
             step=_int(_get(m, "step", ""), "step", 0),
@@ -595,6 +658,8 @@ class Action:
             cell=cell,
             xy=xy,
             question=_opt_str(_get(m, "question", ""), "question"),
+            say=_opt_str(m.get("say"), "say"),
+            unreachable=unreachable,
         )
 
 
@@ -631,6 +696,9 @@ class ArmState:
     error: str | None
     target: tuple[float, float] | None = None
     placed: tuple[float, float] | None = None
+    # the arm's latched fault (None: none) and the last `arm/recover` request it answered
+    fault: str | None = None
+    recover_id: int | None = None
     KEY: ClassVar[str] = "arm/state"
 
     def to_wire(self) -> dict[str, Any]:
@@ -644,6 +712,8 @@ class ArmState:
             "error": self.error,
             "target": None if self.target is None else list(self.target),
             "placed": None if self.placed is None else list(self.placed),
+            "fault": self.fault,
+            "recover_id": self.recover_id,
         }
 
     @classmethod
@@ -666,7 +736,25 @@ class ArmState:
             # placed object came to rest
             target=_opt_xy(m.get("target"), "target"),
             placed=_opt_xy(m.get("placed"), "placed"),
+            fault=_opt_str(m.get("fault"), "fault"),
+            recover_id=None if m.get("recover_id") is None else _int(m["recover_id"], "recover_id", 0),
         )
+
+
+@dataclass(frozen=True)
+class ArmRecover:
+    """The operator asks the arm to recover from its fault (`placemate arm recover`); the
+    arm answers on `arm/state` with `recover_id` = `id` once it has tried."""
+
+    id: int
+    KEY: ClassVar[str] = "arm/recover"
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"id": self.id}
+
+    @classmethod
+    def from_wire(cls, m: Mapping[str, Any]) -> ArmRecover:
+        return cls(id=_int(_get(m, "id", ""), "id", 0))
 
 
 @dataclass(frozen=True)
@@ -756,6 +844,7 @@ class TrialControl:
     config: str
     task: str
     scenario: Scenario | None = None
+    person: str = ""  # who the trial is with: the planner keeps a profile per id ("": unknown)
     KEY: ClassVar[str] = "trial/control"
 
     def to_wire(self) -> dict[str, Any]:
@@ -765,21 +854,28 @@ class TrialControl:
             "config": self.config,
             "task": self.task,
             "scenario": None if self.scenario is None else self.scenario.to_wire(),
+            "person": self.person,
         }
 
     @classmethod
     def from_wire(cls, m: Mapping[str, Any]) -> TrialControl:
-        scenario = _get(m, "scenario", "")
+        scenario = m.get("scenario")  # optional: absent = nil
         return cls(
             cmd=_choice(_get(m, "cmd", ""), "cmd", TRIAL_COMMANDS),
             trial=_int(_get(m, "trial", ""), "trial", 0),
             config=_choice(_get(m, "config", ""), "config", CONFIGS),
             task=_choice(_get(m, "task", ""), "task", TASKS),
             scenario=None if scenario is None else Scenario.from_wire(scenario, "scenario"),
+            person=_str(m.get("person", ""), "person"),  # optional: absent = ""
         )
 
 
 TRIAL_EVENTS = ("started", "placed", "aborted")
+# Why a trial ended (v1.1): placed at the believed goal or at the nearest cell the arm
+# reaches (the person said yes to it); aborted by a stop, by a new start, at the step
+# limit, or by the arm's failure or silence
+PLACED_REASONS = ("goal", "nearest_reachable")
+ABORTED_REASONS = ("stop", "replaced", "max_steps", "arm_failed", "arm_fault", "arm_timeout")
 
 
 @dataclass(frozen=True)
@@ -789,6 +885,7 @@ class TrialEvent:
     step: int
     xy: tuple[float, float] | None
     duration: float
+    reason: str | None = None  # v1.1, optional: one of PLACED_REASONS / ABORTED_REASONS
     KEY: ClassVar[str] = "trial/event"
 
     def to_wire(self) -> dict[str, Any]:
@@ -798,22 +895,31 @@ class TrialEvent:
             "step": self.step,
             "xy": None if self.xy is None else list(self.xy),
             "duration": self.duration,
+            "reason": self.reason,
         }
 
     @classmethod
     def from_wire(cls, m: Mapping[str, Any]) -> TrialEvent:
+        kind = _choice(_get(m, "kind", ""), "kind", TRIAL_EVENTS)
+        reason = m.get("reason")
+        if reason is not None:
+            if kind == "started":
+                raise MessageError("reason", "a started event has none (nil)")
+            reason = _choice(reason, "reason", PLACED_REASONS if kind == "placed" else ABORTED_REASONS)
         return cls(
             trial=_int(_get(m, "trial", ""), "trial", 0),
-            kind=_choice(_get(m, "kind", ""), "kind", TRIAL_EVENTS),
+            kind=kind,
             step=_int(_get(m, "step", ""), "step", 0),
             xy=_opt_xy(_get(m, "xy", ""), "xy"),
             duration=_num(_get(m, "duration", ""), "duration", 0.0),
+            reason=reason,
         )
 
 
 MESSAGE_TYPES: tuple[type[Any], ...] = (
     Skeleton,
     Pointing,
+    CameraImage,
     Utterance,
     Expression,
     Scene,
@@ -821,38 +927,111 @@ MESSAGE_TYPES: tuple[type[Any], ...] = (
     Action,
     ArmCommand,
     ArmState,
+    ArmRecover,
     TrialControl,
     TrialEvent,
 )
 BY_KEY: dict[str, type[Any]] = {t.KEY: t for t in MESSAGE_TYPES}
 
 
-_F64 = struct.Struct(">d")
+# --- fast decoding: the well-formed message of a hot type in one pass, in C ---
+#
+# A message type with a schema here is decoded and validated by msgspec in one pass, 2-3x
+# faster than unpacking and then checking in Python (a skeleton: ~7 us instead of ~15, header
+# and message built). The schema accepts only what the type's `from_wire` accepts and builds
+# the same values (an int for a float becomes a float; NaN fails every bound, so each float
+# has one; ints never take bools or floats). It forbids unknown fields, so a message that has
+# any (or a field added to the type but not here) takes the full check, which ignores them;
+# so does every message the schema refuses, and the full check names the field. A schema
+# lists the header's fields, then the type's own, in their order
+# (`tests/unit/runtime/test_codec_fast.py` checks this, and that both ways agree).
+
+_FLOAT_MAX = 1.7976931348623157e308
 
 
-@functools.lru_cache(maxsize=256)
-def _packed_header_start(src: str, v: int) -> tuple[bytes, bytes]:
-    """The packed header entries around the stamp, which only change with the publisher."""
-    pk = msgpack.Packer(use_bin_type=True)
-    return pk.pack("v") + pk.pack(v) + pk.pack("stamp") + b"\xcb", pk.pack("src") + pk.pack(src) + pk.pack("seq")
+def _float(lo: float = -_FLOAT_MAX, hi: float = _FLOAT_MAX) -> Any:
+    return Annotated[float, msgspec.Meta(ge=lo, le=hi)]
 
 
-def _map_header(n: int) -> bytes:
-    return bytes((0x80 | n,)) if n < 16 else b"\xde" + n.to_bytes(2, "big")
+def _integer(lo: int = -MAX_INT, hi: int = MAX_INT) -> Any:
+    return Annotated[int, msgspec.Meta(ge=lo, le=hi)]
+
+
+def _one_of(choices: Sequence[str]) -> Any:
+    return Literal.__getitem__(tuple(choices))
+
+
+def _coords(n: int, bound: float = MAX_COORD) -> Any:
+    return tuple.__class_getitem__((_float(-bound, bound),) * n)
+
+
+def _map_of(key: Any, value: Any) -> Any:
+    return dict.__class_getitem__((key, value))
+
+
+_UNIT = _float(0.0, 1.0)
+_JOINT = _one_of(JOINT_NAMES)
+
+
+class _WireHeader(msgspec.Struct, forbid_unknown_fields=True, gc=False):
+    """Header's fields in its order (stamp, src, seq, v); no cycles, so no GC tracking."""
+
+    stamp: Annotated[float, msgspec.Meta(ge=0.0, le=_FLOAT_MAX)]
+    src: Annotated[str, msgspec.Meta(max_length=MAX_NAME_LEN)]
+    seq: Annotated[int, msgspec.Meta(ge=0, le=MAX_INT)]
+    v: Literal[1]  # WIRE_VERSION
+
+
+def _schema(msg_type: type[Any], fields: list[tuple[str, Any]]) -> msgspec.msgpack.Decoder[Any]:
+    wire = msgspec.defstruct(f"_{msg_type.__name__}Wire", fields, bases=(_WireHeader,))
+    return msgspec.msgpack.Decoder(wire)
+
+
+_FAST_DECODERS: dict[type[Any], msgspec.msgpack.Decoder[Any]] = {
+    Skeleton: _schema(Skeleton, [("user", _integer(0, 1 << 16)),
+                                 ("joints", _map_of(_JOINT, _coords(3))),
+                                 ("confidence", _map_of(_JOINT, _UNIT))]),
+    Pointing: _schema(Pointing, [("arm", _one_of(("left", "right"))),
+                                 ("origin", _coords(3)),
+                                 ("target", _coords(2)),
+                                 ("confidence", _UNIT)]),
+    # with an xy always: a hover or a place without one is for the full check to name
+    ArmCommand: _schema(ArmCommand, [("id", _integer(0)), ("kind", _one_of(ARM_COMMAND_KINDS)),
+                                     ("xy", _coords(2))]),
+}
+
+
+def _fast_decode(decoder: msgspec.msgpack.Decoder[Any], msg_type: type[M], data: bytes) -> tuple[Header, M] | None:
+    """The header and message if the schema accepts `data` as it is; else None."""
+    try:
+        values = msgspec.structs.astuple(decoder.decode(data))
+    except msgspec.MsgspecError:
+        return None
+    return Header(*values[:4]), msg_type(*values[4:])
+
+
+# msgspec writes the bytes msgpack's `packb(use_bin_type=True)` writes for the plain values
+# of `to_wire` (`tests/unit/runtime/test_codec_fast.py` checks it), faster: a skeleton with
+# its header in ~2.3 us instead of ~6.
+_ENCODER = msgspec.msgpack.Encoder()
+
+
+def _pack(value: Any) -> bytes:
+    try:
+        return _ENCODER.encode(value)
+    except TypeError:  # a subclass msgspec does not know (numpy's float64): msgpack packs it as its base
+        return bytes(msgpack.packb(value, use_bin_type=True))
 
 
 def encode(msg: Message, header: Header) -> bytes:
-    """One msgpack map: the header's entries first (v, stamp, src, seq; `peek_origin` reads
-    them without unpacking the rest), then the body's."""
-    body = msg.to_wire()
-    packed = msgpack.packb(body, use_bin_type=True)
-    n = len(body)
-    before, after = _packed_header_start(header.src, header.v)
-    return b"".join((_map_header(n + 4), before, _F64.pack(float(header.stamp)), after,
-                     msgpack.packb(header.seq), packed[1 if n < 16 else 3 :]))
+    """One msgpack map: the header's entries first (v, stamp as a float64, src, seq;
+    `peek_origin` reads them without unpacking the rest), then the body's."""
+    return _pack({"v": header.v, "stamp": float(header.stamp), "src": header.src, "seq": header.seq,
+                  **msg.to_wire()})
 
 
-_SRC_AT = 1 + len(_packed_header_start("", WIRE_VERSION)[0]) + 8 + 4  # after the map header, v, stamp, "src"
+# where the string of `src` starts in what `encode` writes: after the map's first byte, v, stamp and "src"
+_SRC_AT = len(_pack({"v": WIRE_VERSION, "stamp": 0.0, "src": ""})) - 1
 
 
 def peek_origin(data: bytes) -> tuple[str, int] | None:
@@ -883,6 +1062,9 @@ def decode(msg_type: type[M], data: bytes) -> tuple[Header, M]:
     """Decode and validate; raises only MessageError."""
     if len(data) > MAX_PAYLOAD:
         raise MessageError("<payload>", f"{len(data)} bytes is over the {MAX_PAYLOAD}-byte limit")
+    decoder = _FAST_DECODERS.get(msg_type)
+    if decoder is not None and (fast := _fast_decode(decoder, msg_type, data)) is not None:
+        return fast
     try:
         m = msgpack.unpackb(data, raw=False, strict_map_key=True)
     except Exception as e:  # msgpack raises a zoo of exception types on bad bytes
@@ -902,12 +1084,18 @@ def decode(msg_type: type[M], data: bytes) -> tuple[Header, M]:
 def from_plain(msg_type: type[M], m: Mapping[str, Any]) -> M:
     """Build a message from a JSON-like map (what `placemate pub` reads), validated.
 
-    JSON has no bytes, so a belief's `probs` may be given as a list of numbers, and a cell
-    mask (a scene's `reachable`, a clearance map's `valid`) as a list of 0s and 1s.
+    JSON has no bytes, so a belief's `probs` may be given as a list of numbers, a cell
+    mask (a scene's `reachable`, a clearance map's `valid`) as a list of 0s and 1s, and a
+    camera image's `jpeg` as base64.
     """
     if msg_type is Belief and isinstance(m.get("probs"), list):
         probs = [_num(p, f"probs[{i}]", 0.0, 1.0) for i, p in enumerate(_list(m["probs"], "probs", MAX_CELLS))]
         m = {**m, "probs": np.asarray(probs, dtype="<f4").tobytes()}
+    if msg_type is CameraImage and isinstance(m.get("jpeg"), str):
+        try:
+            m = {**m, "jpeg": base64.b64decode(m["jpeg"], validate=True)}
+        except ValueError:
+            raise MessageError("jpeg", "a JPEG in JSON is a base64 string") from None
     mask_key = {Scene: "reachable", ArmClearance: "valid"}.get(msg_type)
     if mask_key is not None and isinstance(m.get(mask_key), list):
         cells = _list(m[mask_key], mask_key, MAX_CELLS)
@@ -930,4 +1118,6 @@ def to_plain(msg: Message) -> dict[str, Any]:
         m["reachable"] = list(msg.reachable)
     if isinstance(msg, ArmClearance):
         m["valid"] = list(msg.valid)
+    if isinstance(msg, CameraImage):
+        m["jpeg"] = base64.b64encode(msg.jpeg).decode()
     return m

@@ -12,6 +12,9 @@ outside it (samples that arrive while it is redeclared are missed, as if that
 subscription came a moment later). When the ring is full zenoh drops the oldest sample;
 a node that covers the whole namespace counts what was lost from the gaps in each
 publisher's `seq`. Driver threads hand work to the loop with `post()`.
+
+Streams of sensor frames are published batched by zenoh; every other message is sent at
+once (express).
 """
 
 from __future__ import annotations
@@ -34,13 +37,27 @@ import zenoh
 
 from placemate.runtime import bus as busmod
 from placemate.runtime.config import BusConfig
-from placemate.runtime.messages import MAX_PAYLOAD, Header, Message, MessageError, decode, encode, peek_origin
+from placemate.runtime.messages import (
+    MAX_PAYLOAD,
+    CameraImage,
+    Header,
+    Message,
+    MessageError,
+    Skeleton,
+    decode,
+    encode,
+    peek_origin,
+)
 from placemate.runtime.owners import Identities
 
 M = TypeVar("M")
 Handler = Callable[[M, Header], None]
 Deliver = Callable[[str, bytes], None]
 QUEUE_DEPTH = 4096
+# Sensor frames: published at a high rate, where zenoh's batching (a message queued while the
+# link is busy goes out with the next ones, from zenoh's own thread) costs the publisher ~1 us
+# a message instead of the ~9 us of an express put's write, and delays one by ~10 us.
+STREAM_TYPES: tuple[type[Any], ...] = (Skeleton, CameraImage)
 MAX_KEYS_CACHED = 1024  # distinct keys (and publishers) remembered; a flood of new ones clears them
 log = logging.getLogger("placemate.node")
 
@@ -154,14 +171,16 @@ class Node:
 
     # --- publishing ---
 
-    def _publisher(self, suffix: str) -> Any:
+    def _publisher(self, suffix: str, express: bool = True) -> Any:
+        """The key's publisher: express (each message written at once, on the caller's thread)
+        or batched by zenoh's own thread (`STREAM_TYPES`)."""
         pub = self._publishers.get(suffix)
         if pub is None:
             pub = self.session.declare_publisher(
                 busmod.key(self.ns, suffix),
                 encoding=zenoh.Encoding("application/msgpack"),
                 congestion_control=zenoh.CongestionControl.BLOCK,
-                express=True,
+                express=express,
             )
             self._publishers[suffix] = pub
         return pub
@@ -174,7 +193,7 @@ class Node:
     def publish(self, msg: Message, *, suffix: str | None = None) -> Header:
         """Encode and put a message on its key (or `suffix`); returns the header it carried."""
         h = self.header()
-        self._publisher(msg.KEY if suffix is None else suffix).put(encode(msg, h))
+        self._publisher(msg.KEY if suffix is None else suffix, type(msg) not in STREAM_TYPES).put(encode(msg, h))
         return h
 
     def publish_raw(self, suffix: str, payload: bytes) -> None:
@@ -366,6 +385,20 @@ class Node:
                     sample = ring.recv()
                 except zenoh.ZError:  # undeclared while the loop waited: widened, or closing
                     continue
+                self._dispatch(sample)
+                self._drain(ring)
+                continue
+            self._dispatch(sample)
+
+    def _drain(self, ring: Any) -> None:
+        """Dispatch the samples already waiting in `ring` without the loop's bookkeeping per
+        sample, until it is empty, a timer falls due or `stop()` (a burst's samples: ~1 us
+        less each)."""
+        timers = self._timers
+        while not self._stop.is_set() and not (timers and timers[0].due <= time.monotonic()):
+            sample = _take(ring)
+            if sample is None:
+                return
             self._dispatch(sample)
 
     def _run_timers(self) -> None:

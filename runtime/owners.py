@@ -23,6 +23,7 @@ OPERATOR = OPERATOR_IDENTITY
 PUBLISHERS: dict[str, tuple[str, ...]] = {
     "kinect/skeleton": ("tracking",),
     "gesture/pointing": ("tracking",),
+    "camera/image": ("tracking",),
     "speech/utterance": ("speech",),
     "language/expression": ("speech",),
     "scene": ("planner",),
@@ -30,6 +31,8 @@ PUBLISHERS: dict[str, tuple[str, ...]] = {
     "planner/action": ("planner",),
     "arm/command": ("planner",),
     "arm/state": ("arm",),
+    # only the operator asks the arm to recover from a fault (`placemate arm recover`)
+    "arm/recover": (OPERATOR,),
     # the operator starts and stops trials; the planner re-announces one to late joiners
     "trial/control": ("planner", OPERATOR),
     "trial/event": ("planner",),

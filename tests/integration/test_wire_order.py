@@ -1,6 +1,7 @@
 """Messages from one publisher reach the receiver's loop in their order on the wire, across
 keys: another process interleaves two keys as fast as it can, and the receiver checks the
-`seq` of every message it handles."""
+`seq` of every message it handles. In the mixed case one key carries skeletons, which the
+node publishes batched, between commands, which it publishes express."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from placemate.runtime.config import BusConfig
-from placemate.runtime.messages import ArmCommand, Header
+from placemate.runtime.messages import ArmCommand, Header, Skeleton
 from placemate.runtime.node import Node
 from tests.support.harness import REPO, free_port, stop_groups
 
@@ -20,32 +21,42 @@ pytestmark = pytest.mark.timeout(120)
 
 MESSAGES = 20000
 
-# The publisher: waits for the receiver's token, puts MESSAGES commands alternating between
-# two keys, then one on a third key, and stays connected until its stdin closes.
+# The publisher: waits for the receiver's token, puts MESSAGES messages alternating between
+# two keys (commands on both, or skeletons on the second), then one on a third key, and
+# stays connected until its stdin closes.
 PUBLISHER = """
 import sys
 from placemate.runtime.client import Client
 from placemate.runtime.config import BusConfig
-from placemate.runtime.messages import ArmCommand
+from placemate.runtime.messages import ArmCommand, Skeleton
 
-ns, endpoint, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+ns, endpoint, n, mixed = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4] == "mixed"
 with Client("talker", ns, BusConfig(connect=(endpoint,))) as c:
     c.wait_alive(["receiver"])
     for i in range(n):
-        c.node.publish(ArmCommand(id=i, kind="home", xy=None), suffix="order/a" if i % 2 == 0 else "order/b")
+        if i % 2 == 0:
+            c.node.publish(ArmCommand(id=i, kind="home", xy=None), suffix="order/a")
+        elif mixed:
+            c.node.publish(Skeleton(user=i, joints={}, confidence={}), suffix="order/b")
+        else:
+            c.node.publish(ArmCommand(id=i, kind="home", xy=None), suffix="order/b")
     c.node.publish(ArmCommand(id=n, kind="home", xy=None), suffix="order/end")
     sys.stdin.read()
 """
 
 
-def test_one_publishers_messages_keep_their_order_across_keys(tmp_path: Path) -> None:
+@pytest.mark.parametrize("case", ["commands", "mixed"])
+def test_one_publishers_messages_keep_their_order_across_keys(tmp_path: Path, case: str) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     ns = f"placemate/test-{tmp_path.name}"
     node = Node("receiver", ns, BusConfig(connect=(), router_listen=(endpoint,)).as_router())
     got: list[tuple[str, int, int]] = []  # (key, seq, id) in the order the loop handled them
     end = threading.Event()
-    for key in ("order/a", "order/b"):
-        node.subscribe(ArmCommand, lambda m, h, key=key: got.append((key, h.seq, m.id)), suffix=key)
+    node.subscribe(ArmCommand, lambda m, h: got.append(("order/a", h.seq, m.id)), suffix="order/a")
+    if case == "mixed":
+        node.subscribe(Skeleton, lambda m, h: got.append(("order/b", h.seq, m.user)), suffix="order/b")
+    else:
+        node.subscribe(ArmCommand, lambda m, h: got.append(("order/b", h.seq, m.id)), suffix="order/b")
 
     def on_end(_m: ArmCommand, _h: Header) -> None:
         end.set()
@@ -55,7 +66,7 @@ def test_one_publishers_messages_keep_their_order_across_keys(tmp_path: Path) ->
     loop = threading.Thread(target=node.run, daemon=True)
     loop.start()
     node.declare_alive()
-    talker = subprocess.Popen([sys.executable, "-c", PUBLISHER, ns, endpoint, str(MESSAGES)], cwd=REPO,
+    talker = subprocess.Popen([sys.executable, "-c", PUBLISHER, ns, endpoint, str(MESSAGES), case], cwd=REPO,
                               stdin=subprocess.PIPE, start_new_session=True)
     try:
         assert end.wait(90), "the publisher's last message never arrived"

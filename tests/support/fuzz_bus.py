@@ -41,8 +41,10 @@ from placemate.runtime.messages import (
     MESSAGE_TYPES,
     Action,
     ArmCommand,
+    ArmRecover,
     ArmState,
     Belief,
+    CameraImage,
     Expression,
     MessageError,
     Pointing,
@@ -155,6 +157,9 @@ def absurd_messages(size: tuple[float, float], objects: set[str]) -> dict[str, s
         # within its 0.15 m pointing_margin only.
         Pointing.KEY: st.builds(Pointing, st.sampled_from(("left", "right")), far, off_table_xy(size, 0.2),
                                 _finite(0.0, 1.0)),
+        # The face takes camera images from tracking only (and decodes them only then).
+        CameraImage.KEY: st.builds(CameraImage, st.integers(1, 8192), st.integers(1, 8192),
+                                   st.binary(min_size=2, max_size=64).map(lambda b: b"\xff\xd8" + b)),
         # Nothing running subscribes to utterances but the speech process (it publishes them).
         Utterance.KEY: st.builds(lambda text, c, s, d: Utterance(text, c, s, s + d), junk_text(),
                                  _finite(0.0, 1.0), _finite(0.0, 1e12), _finite(0.0, 1e6)),
@@ -189,6 +194,8 @@ def absurd_messages(size: tuple[float, float], objects: set[str]) -> dict[str, s
             st.tuples(_finite(10.0, COORD), _finite(-COORD, COORD), _finite(-COORD, COORD)),
             st.booleans(), st.booleans(), st.one_of(st.none(), st.integers(0, 1 << 62)),
             st.one_of(st.none(), junk_text())),
+        # Recoveries of an arm with no fault: it answers that there is nothing to recover.
+        ArmRecover.KEY: st.builds(ArmRecover, st.integers(0, 1 << 62)),
         # Stops of trials nobody runs: the planner and the sim person keep the running trial.
         TrialControl.KEY: st.builds(lambda trial, config, task: TrialControl("stop", trial, config, task),
                                     OTHER_TRIALS, st.sampled_from(("G", "GYR-HF")),

@@ -51,7 +51,7 @@ from placemate.runtime.messages import (
     TrialEvent,
 )
 from placemate.runtime.supervisor import query_status
-from tests.support.fuzz_bus import FuzzReport, fuzz
+from tests.support.fuzz_bus import BLOCK, KIND_WEIGHTS, FuzzReport, fuzz
 from tests.support.harness import REPO, System
 
 # The speech process joins the system once it exists; until then the trials use gestures only.
@@ -215,14 +215,16 @@ def test_the_face_keeps_its_trial_through_a_repeated_start() -> None:
 
 
 def test_the_fuzzer_sends_every_kind_on_every_key_and_only_absurd_valid_ones() -> None:
-    """Two seconds of the fuzzer into a list: every key gets payloads, all but the absurd
+    """One full round of the fuzzer into a list: every key gets payloads, all but the absurd
     kind are invalid, and no valid payload is a start, an on-table pointing or a trial of
     the test's numbers."""
     from placemate.runtime.messages import MESSAGE_TYPES, MessageError, Pointing, decode
 
     sent: list[tuple[str, bytes]] = []
     table = TableConfig()
-    report = fuzz(lambda k, p: sent.append((k, p)), table.size, {"bowl"}, seconds=2.0, rate=400.0, seed=1)
+    one_round = len(MESSAGE_TYPES) * BLOCK * sum(KIND_WEIGHTS.values())  # every (key, kind) once
+    report = fuzz(lambda k, p: sent.append((k, p)), table.size, {"bowl"}, seconds=60.0, rate=4000.0,
+                  max_messages=one_round, seed=1)
     assert {k for k, _ in sent} == {t.KEY for t in MESSAGE_TYPES}
     types = {t.KEY: t for t in MESSAGE_TYPES}
     valid = 0

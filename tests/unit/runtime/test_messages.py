@@ -119,7 +119,7 @@ plain = st.recursive(
      "text", "affirm", "refs", "table", "objects", "held", "trial", "step", "shape", "probs",
      "argmax", "p_max", "entropy", "confusion", "committed", "kind", "cell", "xy", "question",
      "id", "ee", "holding", "busy", "last_id", "last_ok", "error", "cmd", "config", "task",
-     "scenario", "duration", "start", "end"]), plain, max_size=12),
+     "scenario", "duration", "start", "end", "say", "unreachable", "reason"]), plain, max_size=12),
     t=st.sampled_from(MESSAGE_TYPES))
 def test_random_maps_raise_only_message_error(body: dict[str, object], t: type) -> None:
     with contextlib.suppress(MessageError):

@@ -65,7 +65,7 @@ def test_each_identity_is_granted_its_own_token_and_stats_only() -> None:
         assert "supervisor/status" not in grants[name]["serve"]
     assert grants["supervisor"]["serve"] == ("stats/supervisor", "supervisor/status")
     assert grants["supervisor-b"]["serve"] == ("stats/supervisor-b", "supervisor/status")
-    assert grants["operator"] == {"put": ("trial/control",), "serve": (), "alive": ()}
+    assert grants["operator"] == {"put": ("arm/recover", "trial/control"), "serve": (), "alive": ()}
     assert owners.grants(owners.Identities.of(["arm", "face"], []), {"arm/state": ("arm", "face")})["face"]["put"] == \
         ("arm/state",)
 
