@@ -65,6 +65,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=150, help="a trial ends unplaced after this")
     p.add_argument("--goal-jitter", type=float, default=0.0,
                    help="goals at cell centres (0) or anywhere up to the whole cell (1)")
+    p.add_argument("--session", type=int, default=1, metavar="N",
+                   help="each trial is a session of N consecutive trials with the same person, "
+                   "the planner keeping its profile of them; rows per trial index")
+    p.add_argument("--no-adapt", action="store_true",
+                   help="the planner does not learn the person (the fixed model of before)")
     p.add_argument("--goals", default="reachable", choices=GOAL_CHOICES,
                    help="goal cells: those the holding arm reaches (clearance map) or all")
     p.add_argument("--deploy", default=None, help="take the table and scene from a deploy file")
@@ -208,11 +213,15 @@ def cli(argv: list[str]) -> int:
             step_period=a.step_period,
             max_steps=a.max_steps,
             goal_jitter=a.goal_jitter,
+            session=a.session,
+            adapt=not a.no_adapt,
         )
         deploy_path = a.deploy or (RUNTIME_DEPLOY if a.runtime else None)
         table, scene = _scene(deploy_path)
         if not (math.isfinite(a.time_scale) and a.time_scale > 0):
             raise ValueError(f"--time-scale: must be positive, got {a.time_scale}")
+        if a.runtime and a.no_adapt:
+            raise ValueError("--no-adapt: in-process only; the running planner always adapts")
     except (ValueError, OSError) as e:  # ConfigError is a ValueError too
         print(f"placemate eval: {e}", file=sys.stderr)
         return EXIT_USAGE

@@ -6,6 +6,10 @@ Each trial is a `trial/control start` carrying the in-process scenario
 (`Evaluator.scenario`), so both modes face the same person with the same seeds; the
 planner's `trial/event placed` gives the placed xy, the steps and the duration.
 
+With sessions (`EvalSettings.session` N > 1) every session's trials carry one person id of
+their own (unique to the run), so the running planner learns that person's profile between
+them, as it would for a person who says who they are.
+
 Simulated time runs `time_scale` times faster than real time: the planner's step period is
 divided by it and the arm's motions are sped up by it, and durations are multiplied back.
 """
@@ -125,13 +129,17 @@ def run_runtime(
     if time_scale != 1.0 and slow:
         raise ValueError(f"--time-scale {time_scale}: the sim driver of {', '.join(slow)} has no "
                          "time_scale and runs in real time; use --time-scale 1")
+    n = settings.session
+    run_id = time.strftime("%Y%m%d-%H%M%S")
     jobs = [
-        TrialJob(trial=1 + len(settings.configs) * settings.trials * ti
-                 + settings.trials * ci + i,
-                 config=config, task=task, scenario=evaluator.scenario(task, i))
+        TrialJob(trial=1 + (len(settings.configs) * settings.trials * ti
+                            + settings.trials * ci + i) * n + k,
+                 config=config, task=task, scenario=evaluator.scenario(task, i, k),
+                 person=f"eval-{run_id}-{task}-{config}-{i}" if n > 1 else "")
         for ti, task in enumerate(settings.tasks)
         for ci, config in enumerate(settings.configs)
         for i in range(settings.trials)
+        for k in range(n)
     ]
     system = contextlib.nullcontext() if attach else running_system(deploy_path, all_sets, log_path)
     rows: list[RowSummary] = []
@@ -142,11 +150,17 @@ def run_runtime(
         started = time.perf_counter()
         for done, outcome in enumerate(run_trials(client, jobs, timeout_s=trial_timeout_s), 1):
             job = outcome.job
-            group.append(result_of(outcome, evaluator.grid.ade, time_scale))
+            result = result_of(outcome, evaluator.grid.ade, time_scale)
+            group.append(dataclasses.replace(result, index=(job.trial - 1) % n))
             if progress is not None:
                 progress(done, len(jobs), f"{job.config} {job.task} (bus)")
-            if len(group) == settings.trials:
-                rows.append(summarize(group, time.perf_counter() - started))
+            if len(group) == settings.trials * n:
+                wall = time.perf_counter() - started
+                if n == 1:
+                    rows.append(summarize(group, wall))
+                else:
+                    rows.extend(summarize([r for r in group if r.index == k], wall / n, k)
+                                for k in range(n))
                 results.extend(group)
                 group, started = [], time.perf_counter()
     return rows, results

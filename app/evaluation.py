@@ -12,6 +12,11 @@ Per trial:
 - time: steps x step period plus the arm's motion time for every hover and place.
 A trial that has not placed after `max_steps` ends there: it counts as a failure, with its
 error measured to the belief's argmax and its steps and time as spent.
+
+With `session` N > 1 every trial of a row is a session of N consecutive trials with the same
+person: the planner's profile of that person (`processes/planner/profile.py`) starts neutral
+and is learned after each trial, as the planner process does between trials of one person
+id; the rows are then per trial index within the session, so adaptation shows.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import numpy as np
 from placemate.drivers.sim.person import PersonParams, SimulatedPerson
 from placemate.drivers.sim.scenario import make_scenario
 from placemate.processes.planner.model import ModelConfig, Observation, PlacementModel
+from placemate.processes.planner.profile import PersonProfile
 from placemate.processes.planner.solver import SolverConfig
 from placemate.processes.planner.trial import TrialCore
 from placemate.runtime.config import SceneConfig, TableConfig
@@ -126,6 +132,7 @@ class TrialResult:
     steps: int
     goal_xy: tuple[float, float]
     placed_xy: tuple[float, float]
+    index: int = 0  # the trial's place within its session (0: the first, or no session)
 
     def to_json(self) -> dict[str, Any]:
         """NaN (no error or placed point: a trial on the bus that never placed) becomes null."""
@@ -134,6 +141,7 @@ class TrialResult:
 
         return {
             "trial": self.trial,
+            "session_trial": self.index + 1,
             "placed": self.placed,
             "success": self.success,
             "error_cm": num(self.error_cm),
@@ -157,11 +165,13 @@ class RowSummary:
     steps: Interval
     unplaced: int
     wall_s: float
+    index: int | None = None  # the trial index within the session, for a session's rows
 
     def to_json(self) -> dict[str, Any]:
         return {
             "config": self.config,
             "task": self.task,
+            "session_trial": None if self.index is None else self.index + 1,
             "trials": self.trials,
             "success": self.success.to_json(),
             "error_cm": self.error_cm.to_json(),
@@ -172,11 +182,13 @@ class RowSummary:
         }
 
 
-def summarize(results: Sequence[TrialResult], wall_s: float = 0.0) -> RowSummary:
+def summarize(results: Sequence[TrialResult], wall_s: float = 0.0,
+              index: int | None = None) -> RowSummary:
     if not results:
         raise ValueError("summarize: no trials")
     first = results[0]
     return RowSummary(
+        index=index,
         config=first.config,
         task=first.task,
         trials=len(results),
@@ -249,6 +261,8 @@ class EvalSettings:
     step_period: float = 1.0
     max_steps: int = 150
     goal_jitter: float = 0.0  # 0: goals at cell centres; 1: anywhere in the cell
+    session: int = 1  # consecutive trials with the same person (the profile kept between them)
+    adapt: bool = True  # the planner learns the person (calibrated profile); False: fixed model
 
     def __post_init__(self) -> None:
         for c in self.configs:
@@ -269,6 +283,8 @@ class EvalSettings:
             raise ValueError(f"goal_jitter: a fraction of the cell in [0, 1], got {self.goal_jitter}")
         if self.max_steps < 1:
             raise ValueError(f"max_steps: must be >= 1, got {self.max_steps}")
+        if not 1 <= self.session <= 100:
+            raise ValueError(f"session: trials per session must be within 1..100, got {self.session}")
 
 
 class Evaluator:
@@ -293,19 +309,35 @@ class Evaluator:
         self.valid = valid
         self.arm = arm or ArmModel()
 
-    def scenario(self, task: str, trial: int) -> Scenario:
-        """The scenario of trial `trial` of `task`: the same for every configuration."""
-        rng = np.random.default_rng([self.settings.seed, TASKS.index(task), trial])
-        return make_scenario(task, rng, self.valid, self.grid, self.settings.person,
-                             self.settings.goal_jitter)
+    def scenario(self, task: str, trial: int, index: int = 0) -> Scenario:
+        """The scenario of trial `trial` of `task` (of its session's trial `index`): the same
+        for every configuration; a session's first trial is the trial without sessions."""
+        seq = [self.settings.seed, TASKS.index(task), trial] + ([index] if index else [])
+        return make_scenario(task, np.random.default_rng(seq), self.valid, self.grid,
+                             self.settings.person, self.settings.goal_jitter)
 
     def run_trial(self, config: str, task: str, trial: int) -> TrialResult:
+        return self.session_trial(config, task, trial, 0, PersonProfile.neutral())[0]
+
+    def run_session(self, config: str, task: str, trial: int) -> list[TrialResult]:
+        """The `session` trials of one person, the profile learned after each."""
+        profile = PersonProfile.neutral("simulated")
+        out = []
+        for index in range(self.settings.session):
+            result, profile = self.session_trial(config, task, trial, index, profile)
+            out.append(result)
+        return out
+
+    def session_trial(self, config: str, task: str, trial: int, index: int,
+                      profile: PersonProfile) -> tuple[TrialResult, PersonProfile]:
+        """One trial with the person's `profile`; its result and the profile learned."""
         s = self.settings
-        scenario = self.scenario(task, trial)
+        scenario = self.scenario(task, trial, index)
         person = SimulatedPerson(scenario, self.objects, self.grid, s.person)
         # Seeded as the planner process seeds it: its seed plus the trial number.
-        solver = SolverConfig(horizon=s.horizon, width=s.width, seed=s.seed + trial)
-        core = TrialCore(self.model, solver, config, self.valid)
+        solver = SolverConfig(horizon=s.horizon, width=s.width,
+                              seed=s.seed + trial + index * s.trials)
+        core = TrialCore(self.model, solver, config, self.valid, profile=profile, adapt=s.adapt)
         arm_xyz = self.arm.home
         elapsed = 0.0
         last = None
@@ -340,7 +372,8 @@ class Evaluator:
             steps=core.step_index,
             goal_xy=goal,
             placed_xy=placed_xy,
-        )
+            index=index,
+        ), core.learned()
 
     def run(
         self, progress: Callable[[int, int, str], None] | None = None
@@ -356,11 +389,16 @@ class Evaluator:
                 start = time.perf_counter()
                 row: list[TrialResult] = []
                 for trial in range(s.trials):
-                    row.append(self.run_trial(config, task, trial))
+                    row.extend(self.run_session(config, task, trial))
                     done += 1
                     if progress is not None:
                         progress(done, total, f"{config} {task}")
-                rows.append(summarize(row, time.perf_counter() - start))
+                wall = time.perf_counter() - start
+                if s.session == 1:
+                    rows.append(summarize(row, wall))
+                else:
+                    rows.extend(summarize([r for r in row if r.index == i], wall / s.session, i)
+                                for i in range(s.session))
                 results.extend(row)
         return rows, results
 
@@ -374,20 +412,24 @@ def _fmt(iv: Interval, scale: float = 1.0, digits: int = 1) -> str:
 
 def format_table(rows: Sequence[RowSummary], thesis: bool = False) -> str:
     """The thesis-style table: means with 95% intervals; `thesis` adds its tables IV/V."""
-    header = f"{'task':<8} {'config':<7} {'success (%)':<20} {'error (cm)':<20} " \
+    sessions = any(r.index is not None for r in rows)
+    trial_col = f"{'trial':<6}" if sessions else ""
+    pad = " " * len(trial_col)
+    header = f"{'task':<8} {'config':<7} {trial_col}{'success (%)':<20} {'error (cm)':<20} " \
              f"{'time (s)':<22} {'steps (#)':<20}"
     lines = [header, "-" * len(header)]
     for r in rows:
         unplaced = f"  ({r.unplaced} not placed)" if r.unplaced else ""
+        index = pad if r.index is None else f"{r.index + 1:<6}"
         lines.append(
-            f"{r.task:<8} {r.config:<7} {_fmt(r.success, 100.0):<20} {_fmt(r.error_cm, 1, 2):<20} "
+            f"{r.task:<8} {r.config:<7} {index}{_fmt(r.success, 100.0):<20} {_fmt(r.error_cm, 1, 2):<20} "
             f"{_fmt(r.time_s):<22} {_fmt(r.steps):<20}{unplaced}"
         )
         ref = THESIS.get((r.task, r.config))  # the thesis simulated G, GY, GYR only
         if thesis and ref is not None:
             cells = [f"{m:.2f} ± {h:.2f}" for m, h in
                      (ref[k] for k in ("success", "error_cm", "time_s", "steps"))]
-            lines.append(f"{'':<8} {'thesis':<7} {cells[0]:<20} {cells[1]:<20} "
+            lines.append(f"{'':<8} {'thesis':<7} {pad}{cells[0]:<20} {cells[1]:<20} "
                          f"{cells[2]:<22} {cells[3]:<20}")
     return "\n".join(lines)
 
@@ -406,11 +448,14 @@ def results_json(
         "step_period": settings.step_period,
         "max_steps": settings.max_steps,
         "goal_jitter": settings.goal_jitter,
+        "session": settings.session,
+        "adapt": settings.adapt,
     }
     out.update(extra or {})
     out["results"] = [r.to_json() for r in rows]
     if trials:
         for row, doc in zip(rows, out["results"], strict=True):
             doc["per_trial"] = [t.to_json() for t in trials
-                                if t.config == row.config and t.task == row.task]
+                                if t.config == row.config and t.task == row.task
+                                and (row.index is None or t.index == row.index)]
     return out

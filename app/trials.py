@@ -31,6 +31,7 @@ class TrialJob:
     config: str
     task: str
     scenario: Scenario
+    person: str = ""  # the person id the planner keeps a profile by ("": unknown)
 
 
 @dataclass
@@ -75,7 +76,7 @@ def run_trials(client: Client, jobs: Iterable[TrialJob], timeout_s: float = 120.
         first_action = len(actions)
         first_event = len(events)
         client.publish(TrialControl(cmd="start", trial=job.trial, config=job.config, task=job.task,
-                                    scenario=job.scenario))
+                                    scenario=job.scenario, person=job.person))
         def ends(e: TrialEvent, trial: int = job.trial) -> bool:
             return e.trial == trial and e.kind in ("placed", "aborted")
 
@@ -92,7 +93,7 @@ def run_trials(client: Client, jobs: Iterable[TrialJob], timeout_s: float = 120.
 
 
 def make_jobs(deploy: Deploy, configs: Sequence[str], task_counts: Sequence[tuple[str, int]], seed: int,
-              person: str = "", first_trial: int = 1) -> list[TrialJob]:
+              person: str = "", first_trial: int = 1, person_id: str = "") -> list[TrialJob]:
     """Trials with the evaluator's scenarios (same seeds as `placemate eval`)."""
     from placemate.app.evaluation import EvalSettings, Evaluator, reachable_cells
     from placemate.drivers.sim.person import PersonParams
@@ -114,7 +115,7 @@ def make_jobs(deploy: Deploy, configs: Sequence[str], task_counts: Sequence[tupl
     for task, count in task_counts:
         for i in range(count):
             for config in configs:
-                jobs.append(TrialJob(trial, config, task, evaluator.scenario(task, i)))
+                jobs.append(TrialJob(trial, config, task, evaluator.scenario(task, i), person_id))
                 trial += 1
     return jobs
 
@@ -159,7 +160,8 @@ def cli_trial(a: argparse.Namespace) -> int:
     from placemate.app.evaluation import format_table, results_json
 
     deploy = load_deploy(a.deploy, a.set)
-    jobs = make_jobs(deploy, [a.config], [(a.task, a.trials)], a.seed, a.person)
+    jobs = make_jobs(deploy, [a.config], [(a.task, a.trials)], a.seed, a.person,
+                     person_id=a.person_id)
     ade = ade_of(deploy)
     with connect(deploy, "trial") as client:
         try:

@@ -127,10 +127,16 @@ class PersonParams:
         return {f.name: float(getattr(self, f.name)) for f in dataclasses.fields(self)}
 
 
-# A person who differs from the planner's observation model (the robustness target).
+# People unlike the planner's observation model, from mildly (`differs`) to the far ends of
+# what real people vary in (`far`); docs/evaluation.md describes each.
+_OFFSET = {"point_bias_x": 0.10, "point_bias_y": -0.08}
+_UNRELIABLE = {"p_misheard": 0.15, "p_wrong_ref": 0.15, "p_answer": 0.7}
 PERSON_PRESETS: dict[str, dict[str, float]] = {
     "model": {},
     "differs": {"point_bias_x": 0.05, "point_sigma": 0.18, "p_misheard": 0.1, "p_wrong_ref": 0.1},
+    "offset": dict(_OFFSET),
+    "unreliable": dict(_UNRELIABLE),
+    "far": {**_OFFSET, "point_sigma": 0.2, "p_outlier": 0.15, **_UNRELIABLE},
 }
 
 _OPPOSITE = {"left": "right", "right": "left", "front": "behind", "behind": "front"}

@@ -11,7 +11,12 @@ the arm has become idle; what the person did since the previous decision makes t
 observation. At the window's end the planner updates, plans, publishes the committed belief
 and the action, and sends the arm a hover or place. A WAIT starts the next window at once.
 The trial ends when the place is done (`trial/event placed`, with the placed xy and the
-duration), on `trial/control stop` (aborted) or when the arm fails or does not answer.
+duration), on `trial/control stop` (aborted) or when the arm fails or does not answer. When
+the belief holds the goal to be where the arm cannot reach, the robot says so and hovers at
+the nearest cell it reaches (`planner/action` `say`, `unreachable`); a yes places there
+(reason `nearest_reachable`). After `max_steps` steps without a place it says so, takes the
+object home and the trial ends aborted (reason `max_steps`). A `trial/control` under the
+planner's own name that is not its own re-announcement is rejected and counted.
 While a trial runs the belief is published right after each new observation (coalesced:
 one preview per burst) and at least 10 times a second (a preview of the open window,
 `committed` false). Messages outside a trial, or for another trial, are ignored and counted
@@ -35,7 +40,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,6 +49,10 @@ import numpy as np
 from placemate.processes.planner import checkpoint
 from placemate.processes.planner.arm_link import ArmLink, reachable_cells
 from placemate.processes.planner.model import PROFILES, ModelConfig, PlacementModel
+from placemate.processes.planner.profile import FOLDER as PEOPLE_FOLDER
+from placemate.processes.planner.profile import PersonProfile, ProfileStore
+from placemate.processes.planner.profile import SaveError as ProfileSaveError
+from placemate.processes.planner.reach import Reach
 from placemate.processes.planner.session import (
     PreviewPacer,
     Setup,
@@ -76,6 +85,7 @@ ARM_TICK = 0.05  # s between checks of the arm command in flight for its resend 
 CLEARANCE_QUERY_TIMEOUT = 1.0  # s: one query of the arm's clearance map
 CLEARANCE_RETRY = 0.1  # s between queries while the arm does not answer
 CLEARANCE_NOTE_EVERY = 10.0  # s between "still waiting" log lines
+OWN_CONTROLS_KEPT = 16  # re-announcements remembered to tell their echo from a client's message
 
 
 @dataclass(frozen=True)
@@ -95,6 +105,13 @@ class PlannerOptions:
     # cell and counts (tracking's edge_margin); one farther off is ignored and counted
     pointing_margin: float = 0.15
     reachable_only: bool = True  # HOVER/PLACE only where the arm's clearance map allows
+    # with reachable_only: from this belief mass on unreachable cells the robot says it cannot
+    # reach there and offers the nearest reachable cell (a yes places there)
+    unreachable_min: float = 0.9
+    max_steps: int = 150  # a trial not placed after this many steps: say so, home, aborted
+    # learn each person's pointing offset and spread and error rates (calibrated profile);
+    # false: the fixed model, for a person who cannot answer (a replayed recording)
+    adapt: bool = True
     resume_within: float = 120.0  # s: a trial checkpoint older than this is not resumed
     # who may feed the belief and report the arm (empty: anyone); others are rejected, counted
     pointing_sources: tuple[str, ...] = ("tracking",)
@@ -112,6 +129,10 @@ class PlannerOptions:
             raise ValueError(f"pointing_margin: must be within 0..1 metres, got {self.pointing_margin}")
         if self.preview_period > 0.1:
             raise ValueError(f"preview_period: must be <= 0.1 s (10 Hz), got {self.preview_period}")
+        if not (math.isfinite(self.unreachable_min) and 0.5 < self.unreachable_min <= 1.0):
+            raise ValueError(f"unreachable_min: a probability in (0.5, 1], got {self.unreachable_min}")
+        if not 1 <= self.max_steps <= 1_000_000:
+            raise ValueError(f"max_steps: must be 1..1000000 steps, got {self.max_steps}")
         self.model_config()
         self.solver_config(0)
 
@@ -140,18 +161,25 @@ class Planner:
                            objects=tuple(SceneObject(n, xy) for n, xy in objects.items()),
                            held=scene.held, reachable=None if valid is None else mask_bytes(valid))
         model = PlacementModel(self.grid, objects, self.options.model_config())
+        reach = None if valid is None else Reach(self.grid, valid, self.options.unreachable_min)
         self.setup = Setup(model, self.options.solver_config, valid, self.options.pointing_margin,
-                           scene.held, clock=time.monotonic, wall=time.time)
+                           scene.held, clock=time.monotonic, wall=time.time,
+                           max_steps=self.options.max_steps, reach=reach, adapt=self.options.adapt)
         self.link = ArmLink(time.monotonic, ArmLink.first_id(time.time()), timeout=self.options.arm_timeout)
         self.pacer = PreviewPacer(time.monotonic)
         self.active: TrialSession | None = None
         self.window_timer: Any = None  # the running trial's step window
         self.arm: ArmState | None = None
         self.ignored: Counter[str] = Counter()
+        self.own_controls: deque[tuple[int, float]] = deque(maxlen=OWN_CONTROLS_KEPT)  # (seq, stamp)
         self.checkpoint_path = ctx.state_dir / checkpoint.FILE  # outlives the run: a new supervisor resumes
         self.checkpoint_fault = ""
         self.gone: dict[str, float] = {}  # deploy processes whose liveliness went: since (monotonic)
+        self.seen: set[str] = set()  # deploy processes whose liveliness this planner has seen
         self.resumes = 0
+        # The people's learned profiles, kept across runs like the checkpoint.
+        self.profiles = ProfileStore(ctx.state_dir / PEOPLE_FOLDER)
+        self.profile_failures = 0  # profiles that could not be saved
 
     # --- wiring ---
 
@@ -178,7 +206,8 @@ class Planner:
         t = self.active
         return {"ignored": dict(list(self.ignored.items())),
                 "trial": None if t is None else t.trial, "resumed": self.resumes,
-                "faults": [self.checkpoint_fault] if self.checkpoint_fault else []}
+                "faults": [self.checkpoint_fault] if self.checkpoint_fault else [],
+                "profile_failures": self.profile_failures}
 
     def ignore(self, what: str) -> None:
         if self.ignored[what] == 0:
@@ -206,14 +235,17 @@ class Planner:
 
     def on_control(self, msg: TrialControl, header: Header) -> None:
         if header.src == self.ctx.name:
-            return  # our own re-announcement of the running trial
+            if (header.seq, header.stamp) not in self.own_controls:
+                self.node.reject(TrialControl.KEY, header.src, f"src: {header.src!r} is the planner's own "
+                                 "name (it re-announces trials under it); publish under another name")
+            return  # else our own re-announcement of the running trial
         t = self.active
         if msg.cmd == "start":
             if t is not None and t.trial == msg.trial:
                 self.ignore("start of the trial already running")
                 return
             if t is not None:
-                self.end_trial("aborted", None)
+                self.end_trial("aborted", None, "replaced")
             self.start_trial(msg)
             return
         if t is None or t.trial != msg.trial:
@@ -221,7 +253,7 @@ class Planner:
             return
         if self.link.pending is not None:
             self.node.publish(self.link.stop())
-        self.end_trial("aborted", None)
+        self.end_trial("aborted", None, "stop")
 
     def on_alive(self, process: str, alive: bool) -> None:
         """A process of the deploy file went or came back (a restart): keep the trial going."""
@@ -235,11 +267,16 @@ class Planner:
                 self.log.warning("%s gone; keeping trial %d%s", process, t.trial, extra)
             return
         since = self.gone.pop(process, None)
-        if since is None:
+        first = process not in self.seen
+        self.seen.add(process)
+        if since is None and not first:
             return
-        self.log.info("%s back after %.1f s", process, time.monotonic() - since)
+        if since is not None:
+            self.log.info("%s back after %.1f s", process, time.monotonic() - since)
         if t is None:
             return
+        # First sight mid-trial: this planner resumed a trial (a restarted supervisor's) that
+        # the process, new too, has not heard of.
         if process == "arm":
             self.arm_back(t)
         else:
@@ -248,8 +285,9 @@ class Planner:
     def announce(self, t: TrialSession) -> None:
         """Tell a process that joined mid-trial (a restarted tracker, speech or display) what
         runs: the trial's start, then the last action (the simulated person acts on both)."""
-        self.node.publish(t.control)
-        a = t.core.last_action
+        h = self.node.publish(t.control)
+        self.own_controls.append((h.seq, h.stamp))
+        a = t.last_action()
         if a is not None:
             self.publish_action(t, t.step_index - 1, a)
 
@@ -267,6 +305,12 @@ class Planner:
         t = self.active
         if t is None:
             return
+        if msg.fault is not None:
+            # A latched fault refuses every motion until the operator recovers the arm.
+            self.log.warning("arm fault: %s; aborting trial %d (placemate arm recover clears it)",
+                             msg.fault, t.trial)
+            self.end_trial("aborted", None, "arm_fault")
+            return
         back = t.misplaced(msg)
         if back is not None:
             self.log.info("the arm is not holding the %s at [%.2f, %.2f] after its restart; hovering "
@@ -282,7 +326,7 @@ class Planner:
             self.log.warning("arm %s failed: %s", done.command.kind, done.error or "no reason given")
         end = t.arm_done(done, msg)
         if end is not None:
-            self.end_trial(end.kind, end.xy)
+            self.end_trial(end.kind, end.xy, end.reason)
             return
         self.save(t)
         self.open_window()
@@ -296,13 +340,13 @@ class Planner:
         if lost is not None:
             self.log.warning("arm command %d (%s) not done within %.0f s; aborting the trial",
                              lost.id, lost.kind, self.options.arm_timeout)
-            self.end_trial("aborted", None)
+            self.end_trial("aborted", None, "arm_timeout")
 
     # --- the trial ---
 
     def start_trial(self, msg: TrialControl) -> None:
         held = None if self.arm is None else held_xy(self.arm, self.grid)
-        t = TrialSession.begin(self.setup, msg, self.link, held)
+        t = TrialSession.begin(self.setup, msg, self.link, held, self.person_profile(msg.person))
         self.active = t
         self.node.publish(self.scene)
         self.node.publish(TrialEvent(trial=msg.trial, kind="started", step=0, xy=None,
@@ -310,7 +354,7 @@ class Planner:
         self.log.info("trial %d started (%s, %s)", msg.trial, msg.config, msg.task)
         self.send_command(t)
 
-    def end_trial(self, kind: str, xy: XY | None) -> None:
+    def end_trial(self, kind: str, xy: XY | None, reason: str) -> None:
         t = self.active
         if t is None:
             return
@@ -319,10 +363,12 @@ class Planner:
         self.active = None
         duration = t.duration()
         self.node.publish(TrialEvent(trial=t.trial, kind=kind, step=t.step_index, xy=xy,
-                                     duration=duration))
+                                     duration=duration, reason=reason))
         # After the event: a kill in between resumes a trial whose end the arm's record repeats.
         self.clear_checkpoint()
-        self.log.info("trial %d %s after %d steps, %.1f s", t.trial, kind, t.step_index, duration)
+        self.learn(t)
+        self.log.info("trial %d %s (%s) after %d steps, %.1f s", t.trial, kind, reason, t.step_index,
+                      duration)
 
     def send_command(self, t: TrialSession) -> None:
         """Put the trial's new outstanding arm command, checkpointed before it goes out."""
@@ -347,13 +393,49 @@ class Planner:
         self.save(t)  # the committed step, before anyone hears of it
         self.node.publish(belief_message(t.trial, step.index, self.grid, step.belief, True))
         self.publish_action(t, step.index, step.decision)
+        if step.offer is not None:
+            o = step.offer
+            self.log.info("trial %d step %d: the belief holds the goal at [%d, %d], out of reach; %s at "
+                          "the nearest reachable cell [%d, %d]", t.trial, step.index, o.goal[0], o.goal[1],
+                          step.decision.kind, o.cell[0], o.cell[1])
+        elif step.decision.kind == "home":
+            self.log.info("trial %d: %d steps without a place (max_steps); taking the %s home", t.trial,
+                          step.index + 1, self.scene.held)
         if step.moves:
             self.node.publish(self.link.send())
         else:
             self.open_window()
 
     def publish_action(self, t: TrialSession, step: int, d: Decision) -> None:
-        self.node.publish(action_message(t.trial, step, self.grid, d, self.scene.held))
+        self.node.publish(action_message(t.trial, step, self.grid, d, self.scene.held, t.offer))
+
+    # --- the people's profiles ---
+
+    def person_profile(self, person: str) -> PersonProfile:
+        """The profile of the trial's person; the neutral prior for a new or unknown one, and
+        for one whose file is unusable (reported; the next save replaces it)."""
+        profile, problem = self.profiles.load(person)
+        if problem is not None:
+            self.log.warning("profile of person %r not used: %s; starting from the neutral prior",
+                             person, problem)
+        return profile
+
+    def learn(self, t: TrialSession) -> None:
+        """Keep what the trial taught about its person (none for the unknown person "")."""
+        if not t.control.person:
+            return
+        profile = t.core.learned()
+        try:
+            self.profiles.save(profile)
+        except ProfileSaveError as e:  # the next trial with this person starts from the old one
+            if self.profile_failures == 0:
+                self.log.error("%s; further failures are counted (stats: profile_failures)", e)
+            self.profile_failures += 1
+            return
+        ox, oy = profile.offset()
+        self.log.info("person %r after %d trials: pointing offset [%+.3f, %+.3f] m, spread %.2f m, "
+                      "answer error %.2f, reference error %.2f", profile.person, profile.trials,
+                      ox, oy, profile.spread(), profile.answer_error, profile.ref_error)
 
     # --- the checkpoint ---
 
@@ -390,7 +472,7 @@ class Planner:
                           cp.control.trial, age, self.options.resume_within)
             self.clear_checkpoint()
             return
-        t = TrialSession.resume(self.setup, cp, self.link)
+        t = TrialSession.resume(self.setup, cp, self.link, self.person_profile(cp.control.person))
         self.active = t
         self.resumes += 1
         p = self.link.pending

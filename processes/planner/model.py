@@ -128,7 +128,8 @@ class PlacementModel:
             return belief.copy()
         k = self.config.k
         moved = (1.0 - k) / (n - 1)
-        out: np.ndarray = (k - moved) * belief + moved * belief.sum(axis=-1, keepdims=True)
+        out: np.ndarray = (k - moved) * belief
+        out += moved * belief.sum(axis=-1, keepdims=True)
         return out
 
     def check_belief(self, belief: np.ndarray) -> None:
@@ -311,16 +312,25 @@ class PlacementModel:
         """(n_held_cells, 6, n): relation likelihoods relative to the held object at each
         cell centre (the attentive model inside the lookahead), built once."""
         if self._robot_tables is None:
-            c = self.grid.centers
-            self._robot_tables = np.stack(
-                [self.relation_lik_from_membership(self.relation_memberships(d, c))
-                 for d in DIRECTIONS], axis=1)
+            # The memberships depend only on the grid and the boundaries: shared by the
+            # models of one grid (a trial's model carries its person's error rates).
+            key = (self.grid, self.config.softness, self.config.profile)
+            members = _ROBOT_MEMBERSHIPS.get(key)
+            if members is None:
+                c = self.grid.centers
+                members = np.stack([self.relation_memberships(d, c) for d in DIRECTIONS], axis=1)
+                _ROBOT_MEMBERSHIPS.clear()  # one grid at a time is the common case
+                _ROBOT_MEMBERSHIPS[key] = members
+            self._robot_tables = self.relation_lik_from_membership(members)
         return self._robot_tables
 
     def relation_names(self) -> list[Ref]:
         """The relations in the order of `object_relation_table` rows, then the 6 robot ones."""
         out = [Ref(d, name) for name in self.object_names for d in DIRECTIONS]
         return out + [Ref(d, ROBOT_REF) for d in DIRECTIONS]
+
+
+_ROBOT_MEMBERSHIPS: dict[tuple[Grid, float, str], np.ndarray] = {}
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:

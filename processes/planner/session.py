@@ -2,9 +2,12 @@
 reports, the end, the checkpoint and the resume from it, and the pacing of belief previews.
 
 A `TrialSession` drives `TrialCore` (the belief and the solver) and the planner's `ArmLink`
-(the command in flight). Nothing here publishes, sets timers or touches files; time comes
-from the injected clocks of `Setup`. The bus adapter (`main.py`) turns what the methods
-return into messages, timers and the checkpoint file.
+(the command in flight), and steps the core through `reach.Limits`: what the arm cannot
+reach (the offer of the nearest reachable cell) and the step limit.
+
+Nothing here publishes, sets timers or touches files; time comes from the injected clocks of
+`Setup`. The bus adapter (`main.py`) turns what the methods return into messages, timers and
+the checkpoint file.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ import numpy as np
 from placemate.processes.planner.arm_link import ArmLink, Done
 from placemate.processes.planner.checkpoint import Checkpoint
 from placemate.processes.planner.model import PlacementModel
+from placemate.processes.planner.profile import PersonProfile
+from placemate.processes.planner.reach import NOTICE, Limits, Offer, Reach
 from placemate.processes.planner.solver import Decision, SolverConfig
 from placemate.processes.planner.trial import TrialCore
 from placemate.processes.planner.window import StepWindow
@@ -40,6 +45,9 @@ class Setup:
     held: str  # the held object's name (for the questions)
     clock: Callable[[], float]  # monotonic seconds
     wall: Callable[[], float]  # UNIX seconds
+    max_steps: int = 150  # a trial not placed after this many steps ends (aborted, reason max_steps)
+    reach: Reach | None = None  # when to offer the nearest reachable cell; None: never
+    adapt: bool = True  # learn the person (their pointing, answers, references): `docs/planner.md`
 
     @property
     def grid(self) -> Grid:
@@ -48,24 +56,27 @@ class Setup:
 
 @dataclass(frozen=True)
 class Step:
-    """A committed step: its index, the decision and the belief it ends with."""
+    """A committed step: its index, the decision (a "home" at the step limit), the belief it
+    ends with, and the offer a hover or place at the nearest reachable cell makes."""
 
     index: int
     decision: Decision
     belief: np.ndarray
+    offer: Offer | None = None
 
     @property
     def moves(self) -> bool:
-        """The decision sends the arm somewhere (a hover or a place)."""
-        return self.decision.kind != "wait" and self.decision.cell is not None
+        """The decision sends the arm somewhere (a hover, a place or home)."""
+        return self.decision.kind != "wait"
 
 
 @dataclass(frozen=True)
 class End:
-    """How the trial ended: "placed" (at xy) or "aborted"."""
+    """How the trial ended: "placed" (at xy) or "aborted", and why (`TrialEvent.reason`)."""
 
     kind: str
     xy: XY | None
+    reason: str
 
 
 def held_xy(state: ArmState, grid: Grid) -> XY | None:
@@ -91,11 +102,18 @@ def belief_message(trial: int, step: int, grid: Grid, b: np.ndarray, committed: 
     )
 
 
-def action_message(trial: int, step: int, grid: Grid, d: Decision, held: str) -> Action:
+def action_message(trial: int, step: int, grid: Grid, d: Decision, held: str,
+                   offer: Offer | None = None) -> Action:
     xy = None if d.cell is None else grid.center(d.cell)
     question = {"hover": f"Should I put the {held} here?",
                 "wait": f"Where should I put the {held}?"}.get(d.kind)
-    return Action(trial=trial, step=step, kind=d.kind, cell=d.cell, xy=xy, question=question)
+    say = None
+    if offer is not None and d.kind == "hover":
+        say = NOTICE
+    elif d.kind == "home":
+        say = f"After {step + 1} steps I still cannot tell where you want the {held}; I am taking it back."
+    return Action(trial=trial, step=step, kind=d.kind, cell=d.cell, xy=xy, question=question, say=say,
+                  unreachable=None if offer is None else offer.goal)
 
 
 class TrialSession:
@@ -114,23 +132,27 @@ class TrialSession:
         self._preview = core.belief
         self._dirty = True  # the preview needs recomputing
         self.check_arm = False  # the arm is back from a restart: check it holds the object where assumed
+        self.limits = Limits(core, setup.reach, setup.max_steps)
 
     @classmethod
     def begin(cls, setup: Setup, control: TrialControl, link: ArmLink,
-              held: XY | None) -> TrialSession:
-        """A new trial (`trial/control start`): a uniform belief; the arm is to go home."""
+              held: XY | None, profile: PersonProfile | None = None) -> TrialSession:
+        """A new trial (`trial/control start`): a uniform belief, the person's profile (None:
+        the neutral prior); the arm is to go home."""
         core = TrialCore(setup.model, setup.solver_config(control.trial), control.config,
-                         setup.valid, held)
+                         setup.valid, held, profile, adapt=setup.adapt)
         session = cls(setup, control, core, link, setup.clock(), setup.wall())
         session.command("home", None)
         return session
 
     @classmethod
-    def resume(cls, setup: Setup, cp: Checkpoint, link: ArmLink) -> TrialSession:
+    def resume(cls, setup: Setup, cp: Checkpoint, link: ArmLink,
+               profile: PersonProfile | None = None) -> TrialSession:
         """Go on with a checkpoint's trial: its belief, step and start time, and its command
-        in flight outstanding again (the adapter resends it, or opens the step's window)."""
+        in flight outstanding again (the adapter resends it, or opens the step's window); the
+        person's profile restarts the pointing hypotheses (the checkpoint has the goal belief)."""
         core = TrialCore(setup.model, setup.solver_config(cp.control.trial), cp.control.config,
-                         setup.valid, cp.held_xy)
+                         setup.valid, cp.held_xy, profile, adapt=setup.adapt)
         core.belief, core.step_index, core.last_action, core.done = (cp.belief, cp.step,
                                                                       cp.last_action, cp.done)
         elapsed = max(0.0, setup.wall() - cp.started)
@@ -147,6 +169,15 @@ class TrialSession:
 
     def duration(self) -> float:
         return self.setup.clock() - self.started
+
+    @property
+    def offer(self) -> Offer | None:
+        """The last action's offer of the nearest reachable cell, if it made one."""
+        return self.limits.offer
+
+    def last_action(self) -> Decision | None:
+        """The last action as it was published: a home once the step limit is reached."""
+        return self.limits.last_action()
 
     def checkpoint(self) -> Checkpoint:
         """What a restarted planner needs to go on with this trial (the adapter saves it)."""
@@ -189,26 +220,30 @@ class TrialSession:
         self.check_arm = False  # the new command puts the arm where the trial wants it
 
     def step(self) -> Step:
-        """Close the step's window: update, plan, commit; a hover or place becomes the
-        outstanding arm command."""
+        """Close the step's window: update, plan, commit; a hover, place or home becomes the
+        outstanding arm command. A yes to an offer places there; a belief that holds the goal
+        out of reach makes an offer; the step limit takes the object home."""
         obs = self.window.observation()
         self.window.clear()
-        decision = self.core.step(obs)
+        decision = self.limits.step(obs)
         self._preview = self.core.belief
         self._dirty = False
-        step = Step(self.core.step_index - 1, decision, self.core.belief)
-        if step.moves and decision.cell is not None:
-            self.command(decision.kind, self.setup.grid.center(decision.cell))
+        step = Step(self.core.step_index - 1, decision, self.core.belief, self.offer)
+        if step.moves:
+            self.command(decision.kind, None if decision.cell is None else self.setup.grid.center(decision.cell))
         return step
 
     def arm_done(self, done: Done, state: ArmState) -> End | None:
         """The arm finished the outstanding command: how the trial ends, or None when it goes
         on (the object is where the arm reports it; the adapter opens the next window)."""
         kind = done.command.kind
+        if kind == "home" and self.limits.at_limit:
+            return End("aborted", None, "max_steps")  # home or not, the trial is over
         if not done.ok and kind != "hover":
-            return End("aborted", None)  # a failed hover leaves the object held: go on
+            return End("aborted", None, "arm_failed")  # a failed hover leaves the object held: go on
         if kind == "place":
-            return End("placed", state.placed or state.target or done.command.xy)
+            reason = "nearest_reachable" if self.offer is not None else "goal"
+            return End("placed", state.placed or state.target or done.command.xy, reason)
         held = held_xy(state, self.setup.grid)
         if kind == "hover" and held is not None and state.target is not None:
             held = state.target  # where the arm really hovers, after its safer actions

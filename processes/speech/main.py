@@ -5,9 +5,10 @@ Object names come from the deploy file's scene and then from `scene` messages; t
 object's name (and "it"'s position) is the attentive reference `robot`. An utterance the
 recogniser judged outside the vocabulary is published as an utterance but gives no
 expression; so does one holding a yes or a no the recogniser is not sure of (counted as
-`unsure`: a misheard "yes" is the worst error, and the robot may ask again). The robot's
-questions (`planner/action`) are spoken with espeak-ng (`voice = "device" | "files" |
-"off"`); anything heard while the robot speaks is its own voice and is dropped.
+`unsure`: a misheard "yes" is the worst error, and the robot may ask again). What the robot
+says (`planner/action` `say`, then its `question`) is spoken with espeak-ng (`voice =
+"device" | "files" | "off"`); anything heard while the robot speaks is its own voice and is
+dropped.
 """
 
 from __future__ import annotations
@@ -148,8 +149,10 @@ def start(ctx: Context) -> Stop | None:
         listener.set_scene(names, msg.held)
 
     def on_action(msg: Action, _h: Header) -> None:
-        if voice is not None and msg.question:
-            voice.say(msg.question, f"trial{msg.trial}-step{msg.step}")
+        # what the robot says first (it cannot reach there, it gives up), then its question
+        words = " ".join(w for w in (msg.say, msg.question) if w)
+        if voice is not None and words:
+            voice.say(words, f"trial{msg.trial}-step{msg.step}")
         if isinstance(driver, PersonDriven):
             driver.on_action(msg)
 

@@ -12,7 +12,7 @@ from placemate.drivers.arm.clearance import clearance_map
 from placemate.runtime.config import SceneConfig, TableConfig
 from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Action, ArmCommand, ArmState, TrialControl, TrialEvent
-from tests.support.harness import System
+from tests.support.harness import System, start_planner_with_file_arm
 from tests.support.person_client import Person
 
 pytestmark = pytest.mark.timeout(120)
@@ -27,17 +27,7 @@ def test_planner_hovers_and_places_with_the_arm_process(system: System) -> None:
     reachable = [(int(ix), int(iy)) for ix, iy in np.argwhere(valid)]
     middle = GRID.center((4, 7))
     goal = min(reachable, key=lambda c: math.dist(GRID.center(c), middle))
-    # the test plays the person's tracker and speech, publishing as "test"
-    system.deploy["processes"]["planner"] = {"step_period": 0.3, "pointing_sources": ["tracking", "test"],
-                                             "speech_sources": ["speech", "test"]}
-    system.deploy["processes"]["arm"] = {"driver": "file", "time_scale": 20.0,
-                                         "cache_dir": str(cache),
-                                         "path": str(system.tmp / "arm.jsonl")}
-    system.start("arm")
-    system.start("planner")
-    system.open()
-    system.wait_alive("arm", timeout=60)
-    system.wait_alive("planner", timeout=60)
+    start_planner_with_file_arm(system, cache)
     states = system.inbox(ArmState)
     commands = system.inbox(ArmCommand)
     actions = system.inbox(Action)

@@ -223,6 +223,20 @@ class System:
             print(f"--- {name} log (tail) ---\n{self.log_tail(name)}")
 
 
+def start_planner_with_file_arm(system: System, cache: Path, **planner: object) -> None:
+    """The planner and the arm on its file driver, without a supervisor; the test plays the
+    person's tracker and speech, publishing as "test"."""
+    system.deploy["processes"]["planner"] = {"step_period": 0.3, "pointing_sources": ["tracking", "test"],
+                                             "speech_sources": ["speech", "test"], **planner}
+    system.deploy["processes"]["arm"] = {"driver": "file", "time_scale": 20.0, "cache_dir": str(cache),
+                                         "path": str(system.tmp / "arm.jsonl")}
+    system.start("arm")
+    system.start("planner")
+    system.open()
+    system.wait_alive("arm", timeout=60)
+    system.wait_alive("planner", timeout=60)
+
+
 @contextlib.contextmanager
 def system(tmp: Path, deploy: dict[str, Any] | None = None) -> Iterator[System]:
     s = System(tmp, deploy)

@@ -135,9 +135,9 @@ def test_after_a_hover_the_object_is_where_the_arm_reports_it() -> None:
 
 
 def test_the_trial_ends_placed_where_the_object_came_to_rest_or_aborted_on_a_failed_place() -> None:
-    for kw, end in (({"placed": (0.45, 0.7)}, End("placed", (0.45, 0.7))),
-                    ({}, End("placed", (0.5, 0.6))),  # no report of where: the commanded xy
-                    ({"ok": False}, End("aborted", None))):
+    for kw, end in (({"placed": (0.45, 0.7)}, End("placed", (0.45, 0.7), "goal")),
+                    ({}, End("placed", (0.5, 0.6), "goal")),  # no report of where: the commanded xy
+                    ({"ok": False}, End("aborted", None, "arm_failed"))):
         t, link = begin(Clocks())
         finish(t, link, (0.38, 1.77, 0.12))
         t.command("place", (0.5, 0.6))

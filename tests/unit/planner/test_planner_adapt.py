@@ -1,0 +1,202 @@
+"""Learning the person: the joint belief over pointing hypotheses and the goal, the profile
+update at a trial's end, and the trial core that uses both."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from placemate.processes.planner.adapt import (
+    Evidence,
+    JointBelief,
+    learn,
+    person_model,
+    trial_belief,
+    within_cell,
+)
+from placemate.processes.planner.model import ModelConfig, Observation, PlacementModel
+from placemate.processes.planner.profile import (
+    ERROR_BOUNDS,
+    OFFSETS,
+    SPREADS,
+    PersonProfile,
+    hypothesis_arrays,
+)
+from placemate.processes.planner.solver import SolverConfig
+from placemate.processes.planner.trial import TrialCore
+from placemate.runtime.grid import Grid
+from placemate.runtime.messages import Ref
+
+pytestmark = pytest.mark.timeout(60)
+
+GRID = Grid((1.135, 1.88), (9, 15))
+OBJECTS = {"cup": (0.5, 0.5), "fork": (0.8, 1.4)}
+MODEL = PlacementModel(GRID, OBJECTS, ModelConfig())
+
+
+def profile_at(ox: float, oy: float, spread: float) -> PersonProfile:
+    """A profile sure of one pointing hypothesis."""
+    dx, dy, s = hypothesis_arrays()
+    w = ((np.abs(dx - ox) < 1e-9) & (np.abs(dy - oy) < 1e-9) & (np.abs(s - spread) < 1e-9)).astype(float)
+    return dataclasses.replace(PersonProfile.neutral("p"), weights=w + 1e-12)
+
+
+def test_one_hypothesis_without_offset_is_the_models_own_update() -> None:
+    joint = JointBelief(MODEL, (0.0,), (0.0,), (MODEL.config.sigma,), np.ones(1))
+    belief = MODEL.uniform()
+    steps = [
+        (Observation(pointing=(0.3, 0.9)), None, None),
+        (Observation(pointing=(0.35, 0.8), answer=False), (2, 7), (0.3, 0.9)),
+        (Observation(answer=True, refs=(Ref("left", "fork"),)), (2, 6), (0.3, 0.8)),
+        (Observation(refs=(Ref("front", "robot"),)), (2, 6), (0.3, 0.8)),
+    ]
+    for obs, hovered, held in steps:
+        joint.update(obs, hovered, held)
+        belief = MODEL.update(belief, obs, hovered, held)
+        np.testing.assert_allclose(joint.marginal, belief, rtol=1e-9, atol=1e-12)
+
+
+def test_a_yes_tells_the_offset_the_pointings_alone_cannot() -> None:
+    """Pointing 8 cm in +x and -8 cm in y of the goal: pointings alone leave the offset at its
+    prior; yes answers over the goal's cell pin it down (to within what the prior's pull
+    toward no offset leaves after 26 pointings)."""
+    goal = GRID.center((4, 7))
+    aim = (goal[0] + 0.08, goal[1] - 0.08)
+    joint = trial_belief(MODEL, PersonProfile.neutral(), identifiable=True)
+    dx, dy, _ = hypothesis_arrays()
+    for _ in range(6):
+        joint.update(Observation(pointing=aim), None, None)
+    w = joint.hypothesis_weights
+    assert abs(w @ dx) < 0.01 and abs(w @ dy) < 0.01
+    for _ in range(20):
+        joint.update(Observation(pointing=aim, answer=True), (4, 7), goal)
+    w = joint.hypothesis_weights
+    assert w @ dx == pytest.approx(0.08, abs=0.02)
+    assert w @ dy == pytest.approx(-0.08, abs=0.02)
+    assert int(np.argmax(joint.marginal)) == GRID.index((4, 7))
+
+
+def test_learn_keeps_the_offset_and_counts_a_misheard_answer() -> None:
+    goal_cell = (3, 9)
+    goal = GRID.center(goal_cell)
+    aim = (goal[0] - 0.08, goal[1] + 0.04)
+    trace = [Evidence(Observation(pointing=aim), None, None)]
+    trace += [Evidence(Observation(pointing=aim, answer=True), goal_cell, goal) for _ in range(24)]
+    # A "no" over the goal after many yeses over it: all but surely misheard.
+    trace.append(Evidence(Observation(pointing=aim, answer=False), goal_cell, goal))
+    before = PersonProfile.neutral("ann")
+    after = learn(before, person_model(MODEL, before), trace)
+    assert after.trials == 1 and after.person == "ann"
+    # One trial cannot tell the person's offset from where in its cell the goal was: the
+    # offset moves part of the way.
+    ox, oy = after.offset()
+    assert -0.08 < ox < -0.015 and 0.005 < oy < 0.04
+    wrong = after.answer_errors[0] - before.answer_errors[0]
+    right = after.answer_errors[1] - before.answer_errors[1]
+    assert wrong == pytest.approx(1.0, abs=0.05) and right == pytest.approx(24.0, abs=0.05)
+    assert after.answers == (before.answers[0] + 25, before.answers[1])
+    # One wrong in 25 on top of the prior's 3 in 20.
+    assert after.answer_error == pytest.approx(4.0 / 45.0, abs=0.002)
+
+
+def test_trials_with_goals_all_over_their_cells_tell_the_persons_offset() -> None:
+    """The person points 8 cm in -x and 4 cm in +y of goals anywhere in their cells (each
+    trial one goal, a yes to its cell every step)."""
+    p = PersonProfile.neutral("ann")
+    places = [(-0.05, 0.03), (0.04, -0.05), (0.0, 0.0), (0.05, 0.05), (-0.03, -0.04),
+              (0.02, -0.01), (-0.05, 0.05), (0.05, -0.03)]
+    for i, (ux, uy) in enumerate(places):
+        cell = (2 + i % 5, 3 + i)
+        cx, cy = GRID.center(cell)
+        aim = (cx + ux - 0.08, cy + uy + 0.04)
+        trace = [Evidence(Observation(pointing=aim, answer=True), cell, (cx, cy))
+                 for _ in range(20)]
+        p = learn(p, person_model(MODEL, p), trace)
+    ox, oy = p.offset()
+    assert ox == pytest.approx(-0.08, abs=0.02) and oy == pytest.approx(0.04, abs=0.02)
+
+
+def test_error_rates_stay_within_their_bounds_however_often_the_person_errs() -> None:
+    # "Yes" to two cells far apart, in turn: half the answers must be wrong.
+    cells = [(1, 2), (7, 12)]
+    trace = [Evidence(Observation(answer=True), cells[i % 2], GRID.center(cells[i % 2]))
+             for i in range(40)]
+    p = PersonProfile.neutral("bob")
+    for _ in range(5):
+        p = learn(p, person_model(MODEL, p), trace)
+    assert p.answer_error == ERROR_BOUNDS[1]
+    assert p.trials == 5
+
+
+def test_a_trials_offsets_add_where_in_its_cell_the_goal_is() -> None:
+    """A person sure to point without offset: a trial's offsets spread over a cell's width
+    (a 12.6 x 12.5 cm cell: the lattice's 0 and +-4 cm alike, +-8 cm a little)."""
+    w = within_cell(profile_at(0.0, 0.0, SPREADS[0]).weights, GRID)
+    dx, dy, s = hypothesis_arrays()
+    on_x = [float(w[(np.abs(dx - o) < 1e-9) & (np.abs(dy) < 1e-9) & (s == SPREADS[0])][0])
+            for o in OFFSETS]
+    assert on_x[2] == pytest.approx(on_x[3], rel=1e-6) == pytest.approx(on_x[4], rel=1e-6)
+    assert 0 < on_x[1] < 0.1 * on_x[3] and on_x[0] < 1e-9
+    assert w.sum() == pytest.approx(1.0)
+
+
+def test_a_gesture_only_trial_applies_only_an_offset_the_profile_is_sure_of() -> None:
+    unsure = PersonProfile.neutral()
+    assert unsure.sure_offset() == (0.0, 0.0)
+    sure = profile_at(OFFSETS[5], OFFSETS[1], SPREADS[0])
+    assert sure.sure_offset() == pytest.approx((0.08, -0.08), abs=1e-6)
+    joint = trial_belief(MODEL, sure, identifiable=False)
+    assert joint.hypothesis_weights.shape == (1,)
+
+
+def test_a_learned_profile_sharpens_the_next_trial_with_pointing_alone() -> None:
+    """With the person's offset known, a gesture-only trial aims at the right cell."""
+    goal_cell = (4, 7)
+    goal = GRID.center(goal_cell)
+    aim = (goal[0] + OFFSETS[5], goal[1] + OFFSETS[1])  # +8 cm, -8 cm
+    beliefs = {}
+    for name, profile in (("neutral", PersonProfile.neutral()),
+                          ("learned", profile_at(OFFSETS[5], OFFSETS[1], SPREADS[0]))):
+        core = TrialCore(MODEL, SolverConfig(seed=1), "G", profile=profile)
+        for _ in range(8):
+            core.step(Observation(pointing=aim))
+            if core.done:
+                break
+        beliefs[name] = core.belief
+    assert int(np.argmax(beliefs["learned"])) == GRID.index(goal_cell)
+    assert int(np.argmax(beliefs["neutral"])) != GRID.index(goal_cell)
+
+
+def test_the_paper_profile_does_not_adapt() -> None:
+    paper = PlacementModel(GRID, OBJECTS, ModelConfig(profile="paper"))
+    profile = PersonProfile.neutral("carl")
+    core = TrialCore(paper, SolverConfig(), "GY", profile=profile)
+    assert core.joint is None and core.model is paper
+    core.step(Observation(pointing=(0.5, 0.5)))
+    assert core.learned() is profile
+
+
+def test_a_resumed_belief_restarts_the_hypotheses_at_the_profile() -> None:
+    core = TrialCore(MODEL, SolverConfig(), "GYR")
+    belief = np.zeros(GRID.n)
+    belief[GRID.index((2, 2))] = 1.0
+    core.belief = belief
+    np.testing.assert_allclose(core.belief, belief)
+    assert core.joint is not None
+    prior = within_cell(PersonProfile.neutral().weights, GRID)
+    np.testing.assert_allclose(core.joint.hypothesis_weights, prior / prior.sum())
+    with pytest.raises(ValueError, match="belief"):
+        core.belief = np.zeros(GRID.n)
+
+
+def test_a_profile_with_impossible_hypotheses_still_learns() -> None:
+    """Weights of exactly 0 (a file may hold them) stay finite through a trial's update."""
+    w = np.zeros_like(PersonProfile.neutral().weights)
+    w[10] = 1.0
+    p = dataclasses.replace(PersonProfile.neutral("dan"), weights=w)
+    xy = GRID.center((3, 3))
+    after = learn(p, person_model(MODEL, p), [Evidence(Observation(pointing=xy, answer=True),
+                                                       (3, 3), xy)])
+    assert np.all(np.isfinite(after.weights)) and after.weights.sum() == pytest.approx(1.0)
