@@ -12,6 +12,8 @@ classes (written as protobuf) or a plain dict (written as JSON). The channels:
 - `/tf` `foxglove.FrameTransform`: `table` -> `kinect`, `table` -> `robot_base`;
 - `/arm/joints` `foxglove.JointStates`, `/arm/ee` `foxglove.PoseInFrame`;
 - `/face` `foxglove.CompressedImage` (JPEG), when a face drawer is given;
+- `/camera` `foxglove.CompressedImage`: the tracking camera's view (`camera/image`, JPEG,
+  the skeleton and the pointing ray drawn), passed through as it is;
 - `/log` `foxglove.Log`: utterances, expressions, actions, trial controls and events as
   sentences; `/json/<key>` the same messages (and the belief's figures without its cells)
   as JSON.
@@ -35,6 +37,7 @@ from placemate.runtime.messages import (
     Action,
     ArmState,
     Belief,
+    CameraImage,
     Expression,
     Header,
     MessageError,
@@ -54,6 +57,7 @@ TF_TOPIC = "/tf"
 JOINTS_TOPIC = "/arm/joints"
 EE_TOPIC = "/arm/ee"
 FACE_TOPIC = "/face"
+CAMERA_TOPIC = "/camera"
 LOG_TOPIC = "/log"
 JSON_PREFIX = "/json/"
 
@@ -78,7 +82,7 @@ JSON_KEYS = ("planner/belief", "planner/action", "speech/utterance", "language/e
 # Every protobuf channel and its schema class, so a live server can advertise them all at once.
 SCHEMAS: dict[str, Any] = {BELIEF_TOPIC: fm.Grid, SCENE_TOPIC: fm.SceneUpdate, TF_TOPIC: fm.FrameTransform,
                            JOINTS_TOPIC: fm.JointStates, EE_TOPIC: fm.PoseInFrame, FACE_TOPIC: fm.CompressedImage,
-                           LOG_TOPIC: fm.Log}
+                           CAMERA_TOPIC: fm.CompressedImage, LOG_TOPIC: fm.Log}
 
 # Drawn once per face: (emotion, confusion degree) -> JPEG bytes.
 FaceDrawer = Callable[[str, int], bytes]
@@ -239,6 +243,9 @@ class FoxgloveView:
             outs.append(Out(SCENE_TOPIC, fm.SceneUpdate(entities=[self._skeleton(msg, stamp)])))
         elif isinstance(msg, Pointing):
             outs.append(Out(SCENE_TOPIC, fm.SceneUpdate(entities=[self._pointing(msg, stamp)])))
+        elif isinstance(msg, CameraImage):
+            outs.append(Out(CAMERA_TOPIC, fm.CompressedImage(timestamp=_stamp(stamp), frame_id="camera",
+                                                             data=msg.jpeg, format="jpeg")))
         elif isinstance(msg, Action) and msg.xy is not None:
             outs.append(Out(SCENE_TOPIC, fm.SceneUpdate(entities=[self._cell(msg.kind, msg.xy, stamp)])))
         elif isinstance(msg, ArmState):

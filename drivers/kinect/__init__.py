@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 from placemate.runtime.config import DEPLOY_PATH
-from placemate.runtime.messages import Action, Pointing, TrialControl
+from placemate.runtime.messages import Action, CameraImage, Pointing, TrialControl
 
 XYZ = tuple[float, float, float]
 FILE_FORMATS = ("auto", "jsonl", "csv", "ntu", "mcap")
@@ -83,6 +83,13 @@ class Counting(Protocol):
     """A driver with counts of its own for `stats/tracking` (e.g. frames dropped)."""
 
     def counts(self) -> dict[str, int]: ...
+
+
+@runtime_checkable
+class SendsImages(Protocol):
+    """A driver whose drawn view goes on the bus as `camera/image` (the camera's)."""
+
+    def send_images(self, sink: Callable[[CameraImage], None]) -> None: ...
 
 
 @runtime_checkable
@@ -180,6 +187,10 @@ class CameraKinectConfig:
     # skeleton and the pointing ray drawn (0: off).
     preview_port: int = 0
     preview_bind: str = "127.0.0.1"
+    # The same view on the bus as `camera/image`, this many times a second (0: off), at most
+    # `image_width` pixels wide: the face's camera view and Foxglove's /camera show it.
+    image_rate: float = 0.0
+    image_width: int = 640
 
     def __post_init__(self) -> None:
         if self.device < 0:
@@ -192,6 +203,10 @@ class CameraKinectConfig:
             raise ValueError("fx, fy: focal lengths in pixels (> 0), both or neither (0: a 60 degree field of view)")
         if self.cx < 0 or self.cy < 0:
             raise ValueError("cx, cy: the principal point in pixels (>= 0; 0: the image centre)")
+        if not (math.isfinite(self.image_rate) and 0 <= self.image_rate <= 30):
+            raise ValueError(f"image_rate: camera/image messages a second, 0..30 (0 = none), got {self.image_rate}")
+        if not 16 <= self.image_width <= 1920:
+            raise ValueError(f"image_width: the widest camera/image in pixels, 16..1920, got {self.image_width}")
         if not 0 <= self.preview_port <= 65535:
             raise ValueError(f"preview_port: a TCP port (1..65535, 0 = no preview), got {self.preview_port}")
         for name in ("min_detection", "min_tracking"):

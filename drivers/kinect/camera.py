@@ -11,6 +11,10 @@ size in the image.
 Frames: a reader thread keeps only the newest frame; when the model is slower than the
 camera, older frames are dropped and counted (`camera_dropped`) rather than queued. A video
 file with `realtime = false` is read frame by frame instead, nothing dropped.
+
+What the tracker made of a frame (the skeleton, the pointing ray) is drawn on it for the
+operator: served over HTTP (`preview_port`) and, `image_rate` times a second, handed to
+the process as a `camera/image` message (the face's camera view, Foxglove's `/camera`).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import numpy as np
 from placemate.drivers.kinect import CAMERA_OPTICAL, XYZ, CameraKinectConfig, KinectFrame
 from placemate.runtime.config import ConfigError
 from placemate.runtime.geometry import Extrinsic
-from placemate.runtime.messages import JOINT_NAMES, Pointing
+from placemate.runtime.messages import JOINT_NAMES, MAX_JPEG, CameraImage, Pointing
 
 DEFAULT_HFOV = 60.0  # degrees: a typical webcam's horizontal field of view
 LANDMARKS = 33
@@ -203,26 +207,70 @@ def video_skeletons(
         model.close()
 
 
-# Landmark pairs drawn as the preview's skeleton: arms, shoulders, hips, trunk and legs.
+# Landmark pairs drawn as the skeleton: arms, shoulders, hips, trunk and legs.
 BONES = ((11, 13), (13, 15), (12, 14), (14, 16), (11, 12), (23, 24), (11, 23), (12, 24),
          (23, 25), (25, 27), (24, 26), (26, 28), (7, 8))
+SKELETON_BGR = (0, 255, 0)
+RAY_BGR = (0, 0, 255)
+PREVIEW_QUALITY = 80
+IMAGE_QUALITY = 70  # camera/image: a 640x480 view in tens of KB
 PAGE = b"""<!doctype html><title>placemate camera</title><body style="margin:0;background:#111">
 <img src="/stream" style="width:100%;height:100vh;object-fit:contain"></body>"""
 
 
+def table_pixel(p_table: tuple[float, float, float], k: Intrinsics, extrinsic: Extrinsic) -> tuple[int, int] | None:
+    """A table-frame point's pixel, or None behind (or almost at) the lens."""
+    kx, ky, kz = extrinsic.to_kinect(p_table)
+    if kx <= 0.05:
+        return None
+    return (round(k.fx * -ky / kx + k.cx), round(k.fy * -kz / kx + k.cy))
+
+
+def annotate(image: np.ndarray, pixels: np.ndarray | None, visibility: np.ndarray | None,
+             pointing: Pointing | None, k: Intrinsics, extrinsic: Extrinsic | None) -> np.ndarray:
+    """A copy of the frame with the landmarks' skeleton (green) and the pointing ray from its
+    origin to its table target (red) drawn; the ray needs the camera's pose on the table."""
+    import cv2
+
+    out = image.copy()
+    if pixels is not None and visibility is not None:
+        for a, b in BONES:
+            if visibility[a] > 0.5 and visibility[b] > 0.5:
+                pa = (round(float(pixels[a, 0])), round(float(pixels[a, 1])))
+                pb = (round(float(pixels[b, 0])), round(float(pixels[b, 1])))
+                cv2.line(out, pa, pb, SKELETON_BGR, 2, cv2.LINE_AA)
+    if pointing is not None and extrinsic is not None:
+        start = table_pixel(pointing.origin, k, extrinsic)
+        end = table_pixel((pointing.target[0], pointing.target[1], 0.0), k, extrinsic)
+        if start is not None and end is not None:
+            cv2.line(out, start, end, RAY_BGR, 3, cv2.LINE_AA)
+            cv2.circle(out, end, 8, RAY_BGR, 2, cv2.LINE_AA)
+    return out
+
+
+def next_due(due: float, now: float, period: float) -> float:
+    """When the next image is due, one being sent at `now` (due at `due`): a period later,
+    keeping the rate on average; after a gap (or at the first) a fresh start, not a burst."""
+    return due + period if now - due < period else now + period
+
+
+def jpeg_of(image: np.ndarray, quality: int) -> bytes:
+    import cv2
+
+    ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError("OpenCV failed to encode a JPEG")
+    return bytes(jpeg.tobytes())
+
+
 class Preview:
-    """The operator's view over HTTP: the newest camera frame with the skeleton (green) and
-    the pointing ray to its table target (red) drawn; `/` a page, `/stream` MJPEG,
+    """The operator's view over HTTP: the newest drawn frame; `/` a page, `/stream` MJPEG,
     `/frame.jpg` one frame."""
 
-    def __init__(self, bind: str, port: int, k: Intrinsics, extrinsic: Extrinsic | None,
-                 log: logging.Logger) -> None:
+    def __init__(self, bind: str, port: int, log: logging.Logger) -> None:
         from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
-        self.k = k
-        self.extrinsic = extrinsic
         self.jpeg = b""
-        self.pointing: Pointing | None = None
         self._cond = threading.Condition()
         self._closed = False
         preview = self
@@ -275,35 +323,10 @@ class Preview:
                 self._cond.wait(0.5)
             return self.jpeg
 
-    def _pixel(self, p_table: tuple[float, float, float]) -> tuple[int, int] | None:
-        assert self.extrinsic is not None
-        kx, ky, kz = self.extrinsic.to_kinect(p_table)
-        if kx <= 0.05:
-            return None
-        return (round(self.k.fx * -ky / kx + self.k.cx), round(self.k.fy * -kz / kx + self.k.cy))
-
-    def update(self, image: np.ndarray, pixels: np.ndarray | None, visibility: np.ndarray | None) -> None:
-        import cv2
-
-        out = image.copy()
-        if pixels is not None and visibility is not None:
-            for a, b in BONES:
-                if visibility[a] > 0.5 and visibility[b] > 0.5:
-                    pa = (round(float(pixels[a, 0])), round(float(pixels[a, 1])))
-                    pb = (round(float(pixels[b, 0])), round(float(pixels[b, 1])))
-                    cv2.line(out, pa, pb, (0, 255, 0), 2, cv2.LINE_AA)
-        pointing = self.pointing
-        if pointing is not None and self.extrinsic is not None:
-            start = self._pixel(pointing.origin)
-            end = self._pixel((pointing.target[0], pointing.target[1], 0.0))
-            if start is not None and end is not None:
-                cv2.line(out, start, end, (0, 0, 255), 3, cv2.LINE_AA)
-                cv2.circle(out, end, 8, (0, 0, 255), 2, cv2.LINE_AA)
-        ok, jpeg = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, 80])
-        if ok:
-            with self._cond:
-                self.jpeg = jpeg.tobytes()
-                self._cond.notify_all()
+    def put(self, jpeg: bytes) -> None:
+        with self._cond:
+            self.jpeg = jpeg
+            self._cond.notify_all()
 
     def close(self) -> None:
         with self._cond:
@@ -329,11 +352,16 @@ class CameraKinect:
         rate = self.cap.get(cv2.CAP_PROP_FPS)
         self.rate = rate if math.isfinite(rate) and rate > 0 else config.fps
         self.intrinsics = Intrinsics.for_image(config, width, height)
-        self.preview = (None if not config.preview_port else
-                        Preview(config.preview_bind, config.preview_port, self.intrinsics, extrinsic, self.log))
+        self.extrinsic = extrinsic
+        self.preview = None if not config.preview_port else Preview(config.preview_bind, config.preview_port, self.log)
+        self.pointing: Pointing | None = None  # the tracker's latest, drawn on the next frame
+        self._image_sink: Callable[[CameraImage], None] | None = None
+        self._image_due = 0.0  # time.monotonic() at which the next camera/image is due
         self.captured = 0
         self.dropped = 0
         self.no_person = 0
+        self.images = 0
+        self.images_too_big = 0
         self._stop = threading.Event()
         self._slot: tuple[float, np.ndarray] | None = None
         self._cond = threading.Condition()
@@ -344,7 +372,13 @@ class CameraKinect:
                       self.rate, self.intrinsics.fx, self.intrinsics.fy, self.intrinsics.cx, self.intrinsics.cy)
 
     def counts(self) -> dict[str, int]:
-        return {"camera_frames": self.captured, "camera_dropped": self.dropped, "camera_no_person": self.no_person}
+        return {"camera_frames": self.captured, "camera_dropped": self.dropped, "camera_no_person": self.no_person,
+                "camera_images": self.images, "camera_images_too_big": self.images_too_big}
+
+    def send_images(self, sink: Callable[[CameraImage], None]) -> None:
+        """Hand the drawn view to `sink` (on the model's thread) `image_rate` times a second."""
+        if self.config.image_rate > 0:
+            self._image_sink = sink
 
     def start(self, on_frame: Callable[[KinectFrame], None]) -> None:
         self._threads = [
@@ -401,8 +435,7 @@ class CameraKinect:
                 self._cond.notify_all()
             found = self.model.landmarks(image)
             skeleton = None if found is None else landmarks_to_joints(*found, self.intrinsics)
-            if self.preview is not None:
-                self.preview.update(image, *(found[1:] if found is not None else (None, None)))
+            self._draw(image, found)
             if skeleton is None:
                 self.no_person += 1
                 continue
@@ -416,9 +449,41 @@ class CameraKinect:
             self.log.warning("camera %d stopped giving frames after %d (unplugged?)", self.config.device,
                              self.captured)
 
-    def show_pointing(self, pointing: Pointing | None) -> None:
+    def _draw(self, image: np.ndarray, found: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> None:
+        """The frame with what the tracker made of it, to the preview and, when one is due,
+        as a camera/image (scaled down to `image_width`)."""
+        now = time.monotonic()
+        image_due = self._image_sink is not None and now >= self._image_due
+        if self.preview is None and not image_due:
+            return
+        pixels, visibility = (found[1], found[2]) if found is not None else (None, None)
+        drawn = annotate(image, pixels, visibility, self.pointing, self.intrinsics, self.extrinsic)
         if self.preview is not None:
-            self.preview.pointing = pointing  # drawn on the next frame
+            self.preview.put(jpeg_of(drawn, PREVIEW_QUALITY))
+        if image_due and self._image_sink is not None:
+            self._image_due = next_due(self._image_due, now, 1.0 / self.config.image_rate)
+            self._send_image(drawn)
+
+    def _send_image(self, drawn: np.ndarray) -> None:
+        import cv2
+
+        h, w = drawn.shape[:2]
+        if w > self.config.image_width:
+            h, w = max(1, round(h * self.config.image_width / w)), self.config.image_width
+            drawn = cv2.resize(drawn, (w, h), interpolation=cv2.INTER_AREA)
+        jpeg = jpeg_of(drawn, IMAGE_QUALITY)
+        if len(jpeg) > MAX_JPEG:  # a very detailed view at a large image_width
+            if self.images_too_big == 0:
+                self.log.warning("camera/image: a %dx%d view is %d bytes, over the %d-byte limit: not sent "
+                                 "(lower image_width)", w, h, len(jpeg), MAX_JPEG)
+            self.images_too_big += 1
+            return
+        assert self._image_sink is not None
+        self._image_sink(CameraImage(width=w, height=h, jpeg=jpeg))
+        self.images += 1
+
+    def show_pointing(self, pointing: Pointing | None) -> None:
+        self.pointing = pointing
 
     def close(self) -> None:
         self._stop.set()

@@ -2,7 +2,9 @@
 
 Layouts by mode: `HF` the face on the left and the heat map on the right, `H` the heat
 map across the screen, `none` the neutral face alone. A caption strip along the bottom
-names the trial, the step, the last action and the question.
+names the trial, the step, the last action, what the robot says and asks, and why a trial
+ended when not at the goal ("nearest reachable", "max steps"). The tracking camera's view,
+when given, sits in the body's bottom-right corner over whatever is there.
 """
 
 from __future__ import annotations
@@ -20,6 +22,9 @@ CAPTION_H = 32
 FACE_PANEL_W = 384
 CAPTION_BG = (24, 22, 20)
 CAPTION_INK = (230, 230, 230)
+CAMERA_W = 256  # the camera view's width on the screen (its height keeps the image's aspect)
+CAMERA_MARGIN = 8
+CAMERA_FRAME = (200, 200, 200)
 
 
 def view_of(scene: Scene, grid: tuple[int, int] | None = None) -> TableView:
@@ -35,8 +40,11 @@ def caption(state: DisplayState) -> str:
         parts.append(f"step {state.step}")
     if state.action:
         parts.append(state.action)
-    if state.question:
-        parts.append(f'"{state.question}"')
+    words = " ".join(w for w in (state.say, state.question) if w)
+    if words:
+        parts.append(f'"{words}"')
+    if state.reason and state.reason != "goal":
+        parts.append(f"({state.reason.replace('_', ' ')})")
     return "   ".join(parts) if parts else "waiting for a trial"
 
 
@@ -73,8 +81,16 @@ class Composer:
         """Where the heat-map panel's top-left pixel sits on the screen."""
         return (FACE_PANEL_W, 0) if state.mode == "HF" else (0, 0)
 
-    def render(self, state: DisplayState, now: float) -> tuple[np.ndarray, bool]:
-        """A new screen for the state, and whether the face is still animating."""
+    def camera_box(self, image_size: tuple[int, int]) -> tuple[int, int, int, int]:
+        """Where a camera image of (width, height) goes: x, y, width, height on the screen."""
+        w, h = image_size
+        scale = min(CAMERA_W / w, (self._panel_h // 2) / h)
+        bw, bh = max(1, round(w * scale)), max(1, round(h * scale))
+        return self.size[0] - CAMERA_MARGIN - bw, self._panel_h - CAMERA_MARGIN - bh, bw, bh
+
+    def render(self, state: DisplayState, now: float, camera: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+        """A new screen for the state (and the camera's view, BGR, if given), and whether
+        the face is still animating."""
         w, h = self.size
         screen = np.empty((h, w, 3), dtype=np.uint8)
         body = screen[: self._panel_h]
@@ -94,6 +110,10 @@ class Composer:
                 gx, gy = m.view.grid
                 probs = np.full((gx, gy), 1.0 / (gx * gy), dtype=np.float32)
             m.render(probs, state.held_xy, state.placed_xy, out=body[:, x0:])
+        if camera is not None:
+            x, y, bw, bh = self.camera_box((camera.shape[1], camera.shape[0]))
+            body[y:y + bh, x:x + bw] = cv2.resize(camera, (bw, bh), interpolation=cv2.INTER_AREA)
+            cv2.rectangle(body, (x - 1, y - 1), (x + bw, y + bh), CAMERA_FRAME, 1)
         strip = screen[self._panel_h :]
         strip[:] = CAPTION_BG
         cv2.putText(strip, caption(state), (12, CAPTION_H - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.6,

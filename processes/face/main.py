@@ -6,7 +6,9 @@ display driver. A live display (web) gets the latest screen whenever anything sh
 changed, drawn once per burst of messages; a recording (file) gets one screen per
 belief and one per trial event (so the pleased face after a placement is recorded).
 At start the scene is asked of the planner's queryable, so a restarted face process
-draws the right table at once; until an answer it uses the deploy file's.
+draws the right table at once; until an answer it uses the deploy file's. With `camera`,
+the tracking camera's view (`camera/image`) is drawn in a corner: a live display redraws
+for each image, a recording shows the latest one in its screens.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from placemate.runtime.messages import (
     Action,
     ArmState,
     Belief,
+    CameraImage,
     Header,
     MessageError,
     Scene,
@@ -36,6 +39,8 @@ from placemate.runtime.process import Context, ProcessSpec, Stop
 FRAME_PERIOD_S = 1.0 / 30.0
 MODES = ("none", "H", "HF")
 SCENE_QUERY_TIMEOUT_S = 2.0
+CAMERA_STALE_S = 2.0  # the camera view goes when no image came for this long
+CAMERA_SILENT_S = 30.0  # a camera view with no image this long after start is worth a warning
 
 
 @dataclass(frozen=True)
@@ -45,20 +50,25 @@ class FaceOptions:
     takes; `warm`: draw the whole face library at start; `planner_sources` and
     `arm_sources`: whose beliefs, actions, scenes and trial events (the planner's) and arm
     states (the arm's) are shown (others are rejected and counted; empty: anyone's).
-    `trial/control` is taken from anyone: whoever starts a trial is a user."""
+    `trial/control` is taken from anyone: whoever starts a trial is a user. `camera`: show
+    the tracking camera's view (`camera/image` from `camera_sources`, with the skeleton
+    and the pointing ray drawn) in the screen's bottom-right corner, for the operator; the
+    person at the table sees it too, so it is off for the study's trials."""
 
     initial: str = "HF"
     transition_s: float = 0.3
     warm: bool = True
     planner_sources: tuple[str, ...] = ("planner",)
     arm_sources: tuple[str, ...] = ("arm",)
+    camera: bool = False
+    camera_sources: tuple[str, ...] = ("tracking",)
 
     def __post_init__(self) -> None:
         if self.initial not in MODES:
             raise ValueError(f"initial: must be one of {', '.join(MODES)}; got {self.initial!r}")
         if not 0.0 <= self.transition_s <= 5.0:
             raise ValueError(f"transition_s: must be 0..5 seconds; got {self.transition_s}")
-        for name in ("planner_sources", "arm_sources"):
+        for name in ("planner_sources", "arm_sources", "camera_sources"):
             if not all(isinstance(s, str) and 0 < len(s) <= 64 for s in getattr(self, name)):
                 raise ValueError(f"{name}: process names (1..64 characters), e.g. [\"planner\"]")
 
@@ -70,6 +80,9 @@ def deploy_scene(ctx: Context) -> Scene:
 
 
 def start(ctx: Context) -> Stop | None:
+    import cv2
+    import numpy as np
+
     from placemate.drivers.face import make_display
     from placemate.processes.face.belief import BeliefError
     from placemate.processes.face.compose import Composer
@@ -84,12 +97,16 @@ def start(ctx: Context) -> Stop | None:
     state = DisplayState(deploy_scene(ctx), mode=options.initial)
     pending = False
     animation: object | None = None
+    camera: np.ndarray | None = None  # the latest camera view, decoded
+    camera_at = 0.0
+    camera_images = 0
 
     def draw() -> None:
         nonlocal pending, animation
         pending = False
-        frame, animating = composer.render(state, time.monotonic())
-        display.show(frame, state.status())
+        frame, animating = composer.render(state, time.monotonic(), camera)
+        status = state.status()
+        display.show(frame, {**status, "camera_images": camera_images} if options.camera else status)
         if animating and not display.every_frame and animation is None:
             animation = node.after(FRAME_PERIOD_S, animate)
 
@@ -148,6 +165,34 @@ def start(ctx: Context) -> Stop | None:
     def apply_scene(scene: Scene) -> None:
         if state.on_scene(scene):
             changed()
+
+    def on_camera(msg: CameraImage, header: Header) -> None:
+        nonlocal camera, camera_at, camera_images
+        image = cv2.imdecode(np.frombuffer(msg.jpeg, np.uint8), cv2.IMREAD_COLOR)
+        if image is None or image.shape[:2] != (msg.height, msg.width):
+            node.reject(CameraImage.KEY, header.src,
+                        f"jpeg: not a JPEG of the message's {msg.width}x{msg.height} pixels")
+            return
+        camera, camera_at = image, time.monotonic()
+        camera_images += 1
+        changed()
+
+    def drop_stale_camera() -> None:
+        nonlocal camera
+        if camera is not None and time.monotonic() - camera_at > CAMERA_STALE_S:
+            camera = None
+            changed()
+
+    def warn_if_no_camera() -> None:
+        if camera_images == 0:
+            ctx.log.warning("camera = true but no camera/image came in %.0f s: is the tracking process on "
+                            "the camera driver with image_rate > 0?", CAMERA_SILENT_S)
+
+    if options.camera:
+        node.subscribe(CameraImage, on_camera, sources=options.camera_sources)
+        node.every(CAMERA_STALE_S / 2, drop_stale_camera)
+        node.after(CAMERA_SILENT_S, warn_if_no_camera)
+        ctx.log.info("camera view on: showing camera/image from %s", ", ".join(options.camera_sources) or "anyone")
 
     threading.Thread(target=ask_scene, name="face-scene-query", daemon=True).start()
     if not display.every_frame:

@@ -55,6 +55,8 @@ class DisplayState:
     placed: bool = False
     action: str | None = None
     question: str | None = None
+    say: str | None = None  # what the robot says with its action (it cannot reach there, it gives up)
+    reason: str | None = None  # why the shown trial ended (`TrialEvent.reason`)
     held_xy: tuple[float, float] | None = None
     placed_xy: tuple[float, float] | None = None
     beliefs: int = 0
@@ -91,9 +93,9 @@ class DisplayState:
 
     def on_action(self, msg: Action) -> bool:
         text = msg.kind if msg.cell is None else f"{msg.kind} [{msg.cell[0]}, {msg.cell[1]}]"
-        changed = (text, msg.question, msg.trial, msg.step) != (self.action, self.question, self.trial,
-                                                                self.step)
-        self.action, self.question = text, msg.question
+        changed = (text, msg.question, msg.say, msg.trial, msg.step) != (self.action, self.question, self.say,
+                                                                         self.trial, self.step)
+        self.action, self.question, self.say = text, msg.question, msg.say
         self.trial, self.step = msg.trial, msg.step
         return changed
 
@@ -107,7 +109,7 @@ class DisplayState:
             self.placed = False
             self.placed_xy = None
             self.probs = None
-            self.action = self.question = None
+            self.action = self.question = self.say = self.reason = None
             return True
         return False
 
@@ -116,6 +118,7 @@ class DisplayState:
         self.step = msg.step
         self.placed = msg.kind == "placed"
         self.placed_xy = msg.xy if self.placed else None
+        self.reason = msg.reason
         return True
 
     def face(self) -> FaceChoice:
@@ -134,6 +137,8 @@ class DisplayState:
             "mode": self.mode,
             "action": self.action,
             "question": self.question,
+            "say": self.say,
+            "reason": self.reason,
             "confusion": self.confusion if self.probs is not None else None,
             "entropy": round(self.entropy, 4) if self.probs is not None else None,
             "placed": self.placed,

@@ -184,10 +184,41 @@ def write_extrinsic(deploy_path: Path, cal: Calibration) -> None:
     deploy_path.write_text(new_text)
 
 
+VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".webm", ".mjpg")
+LIVE_FRAMES = 150  # frames read from a camera or video for one with the marker (5 s at 30/s)
+
+
+def live_frame(source: str, dictionary: str, marker_id: int | None, frames: int = LIVE_FRAMES) -> np.ndarray:
+    """The first frame of a camera (its index) or a video file in which the marker is
+    found; a CalibrationError saying why there is none (the last frame's reason)."""
+    import cv2
+
+    cap = cv2.VideoCapture(int(source) if source.isdigit() else source)
+    try:
+        if not cap.isOpened():
+            what = f"camera {source}" if source.isdigit() else source
+            raise CalibrationError(f"image: cannot open {what} (no such camera, or a video OpenCV cannot read)")
+        why = "no frame"
+        for _ in range(frames):
+            ok, frame = cap.read()
+            if not ok:
+                break
+            try:
+                detect_marker(frame, dictionary, marker_id)
+            except CalibrationError as e:
+                why = str(e)
+                continue
+            return np.asarray(frame)
+        raise CalibrationError(f"image: no usable frame of {source} within {frames} frames: {why}")
+    finally:
+        cap.release()
+
+
 def cli(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="placemate calibrate", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("image", help="a photograph from the camera, at its capture resolution")
+    ap.add_argument("image", help="a photograph from the camera at its capture resolution, or the live view: "
+                    "a camera index (0) or a video file, of which the first frame showing the marker is used")
     ap.add_argument("--marker-size", type=float, required=True, help="the printed marker's side, metres")
     ap.add_argument("--marker-xy", type=float, nargs=2, required=True, metavar=("X", "Y"),
                     help="the marker's centre in the table frame, metres")
@@ -215,7 +246,9 @@ def cli(argv: list[str]) -> int:
             for p in deploy.processes.values():
                 if isinstance(p.driver_config, CameraKinectConfig):
                     camera = p.driver_config
-        image = cv2.imread(a.image)
+        image: np.ndarray | None = (live_frame(a.image, a.dictionary, a.marker_id)
+                                    if a.image.isdigit() or a.image.lower().endswith(VIDEO_SUFFIXES)
+                                    else cv2.imread(a.image))
         if image is None:
             raise CalibrationError(f"image: cannot read {a.image} (missing, or not an image OpenCV decodes)")
         h, w = image.shape[:2]

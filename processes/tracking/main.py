@@ -1,5 +1,6 @@
 """The tracking process: skeleton frames from a Kinect driver in; `kinect/skeleton` for every
-frame and `gesture/pointing` while an arm points at the table out (docs/tracking.md).
+frame and `gesture/pointing` while an arm points at the table out (docs/tracking.md); with the
+camera driver's `image_rate`, `camera/image` too: its view with the skeleton and ray drawn.
 
 `stats/tracking` adds `frames` and `pointings` published, and `backlog` / `max_backlog`:
 frames the driver has handed over that the loop has not yet handled (now / at most)."""
@@ -13,7 +14,7 @@ from typing import Any
 
 from placemate.drivers.kinect import BusKinectConfig, CameraKinectConfig, FileKinectConfig, SimKinectConfig
 from placemate.processes.tracking.pointing import PointingTracker, TrackingOptions
-from placemate.runtime.messages import MAX_COORD, Action, Pointing, Skeleton, TrialControl
+from placemate.runtime.messages import MAX_COORD, Action, CameraImage, Pointing, Skeleton, TrialControl
 from placemate.runtime.node import Node
 from placemate.runtime.process import Context, ProcessSpec, Stop
 
@@ -60,7 +61,7 @@ class TrackingLoop:
 
 
 def start(ctx: Context) -> Stop | None:
-    from placemate.drivers.kinect import Counting, KinectFrame, PersonDriven, ShowsPointing, make_kinect
+    from placemate.drivers.kinect import Counting, KinectFrame, PersonDriven, SendsImages, ShowsPointing, make_kinect
 
     tracker = PointingTracker(ctx.options, ctx.deploy.table.size)
     loop = TrackingLoop(ctx.node, tracker)
@@ -97,6 +98,14 @@ def start(ctx: Context) -> Stop | None:
         return out
 
     ctx.node.serve_stats(stats)
+    def publish_image(image: CameraImage) -> None:  # on the driver's thread: publish from the loop
+        def publish() -> None:
+            ctx.node.publish(image)
+
+        ctx.node.post(publish)
+
+    if isinstance(driver, SendsImages):
+        driver.send_images(publish_image)
 
     ctx.log.info("source frame: %s; ray from the %s", driver.frame.description, tracker.options.ray)
     driver.start(on_frame)

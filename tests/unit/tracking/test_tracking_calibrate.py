@@ -123,8 +123,67 @@ def test_the_cli_writes_the_extrinsic_into_the_deploy_file_and_a_picture(tmp_pat
     assert text.count("sensor_xyz") == 1 and "[processes.speech]" in text
 
 
+def test_the_live_view_uses_the_first_frame_that_shows_the_marker(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    """A video stands in for the camera (both are OpenCV captures): frames without the
+    marker (someone walks past) are skipped, the first that shows it is solved."""
+    from placemate.processes.tracking.calibrate import cli
+
+    truth = Extrinsic.from_pose((-0.2, 0.94, 0.5), (0.0, 0.45, 0.0))
+    video = tmp_path / "live.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, SIZE)
+    for frame in [background()] * 3 + [render(background(), truth, (0.35, 0.9), 0.0, 0.15)] * 2:
+        writer.write(frame)
+    writer.release()
+    deploy = tmp_path / "camera.toml"
+    shutil.copy(REPO / "deploy" / "camera.toml", deploy)
+    assert cli([str(video), "--marker-size", "0.15", "--marker-xy", "0.35", "0.9", "--deploy", str(deploy),
+                "--write"]) == 0
+    tracking = load_deploy(str(deploy)).processes["tracking"].options
+    assert math.dist(tracking.sensor_xyz, (-0.2, 0.94, 0.5)) < 0.01
+    empty = tmp_path / "empty.avi"
+    writer = cv2.VideoWriter(str(empty), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, SIZE)
+    for frame in [background()] * 3:
+        writer.write(frame)
+    writer.release()
+    capsys.readouterr()
+    assert cli([str(empty), "--marker-size", "0.15", "--marker-xy", "0.35", "0.9"]) == 2
+    assert "no usable frame" in capsys.readouterr().err
+    assert cli(["7", "--marker-size", "0.15", "--marker-xy", "0.35", "0.9"]) == 2
+    assert "cannot open camera 7" in capsys.readouterr().err
+
+
 def test_a_bad_image_path_exits_2_naming_the_image(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from placemate.processes.tracking.calibrate import cli
 
     assert cli([str(tmp_path / "none.png"), "--marker-size", "0.1", "--marker-xy", "0.3", "0.6"]) == 2
     assert "image: cannot read" in capsys.readouterr().err
+
+
+MARKER_PHOTO = REPO / "tests" / "data" / "markers" / "apriltag_36h11_id52.jpg"  # README.md beside it
+
+
+def test_a_real_photograph_of_a_marker_is_detected_with_its_id_and_dictionary(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from placemate.processes.tracking.calibrate import cli, detect_marker
+
+    photo = cv2.imread(str(MARKER_PHOTO))
+    assert photo is not None and photo.shape == (720, 1280, 3)
+    corners, marker_id = detect_marker(photo, "DICT_APRILTAG_36h11", None)
+    assert marker_id == 52
+    # The cube on the right of the picture: a marker about 100 px across, well inside the frame.
+    xs, ys = corners[:, 0], corners[:, 1]
+    assert 1050 < xs.min() < xs.max() < 1260 and 300 < ys.min() < ys.max() < 600
+    assert 80 < xs.max() - xs.min() < 140 and 140 < ys.max() - ys.min() < 200
+    # Asked for the default dictionary, the error names the one the photograph shows.
+    with pytest.raises(CalibrationError, match=r"no marker of DICT_4X4_50 .* DICT_APRILTAG_36h11 \(id 52\)"):
+        detect_marker(photo, "DICT_4X4_50", None)
+    assert cli([str(MARKER_PHOTO), "--marker-size", "0.1", "--marker-xy", "0.3", "0.6",
+                "--dictionary", "DICT_APRILTAG_36h11"]) == 0
+    out = capsys.readouterr().out
+    assert "marker 52 (DICT_APRILTAG_36h11): reprojection error" in out
+    error_px = float(out.split("reprojection error ")[1].split(" px")[0])
+    # The four corners agree with one pose to a few pixels, even through a nominal 60 degree
+    # view rather than this webcam's own intrinsics (1.4 px measured).
+    assert error_px < 3.0

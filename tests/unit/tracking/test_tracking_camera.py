@@ -178,24 +178,18 @@ def test_at_the_video_rate_frames_the_model_misses_are_dropped_and_counted_not_q
     assert times == sorted(times) and all(abs(t * 25 - round(t * 25)) < 1e-6 for t in times)
 
 
-def test_the_preview_draws_the_pointing_ray_to_its_table_target() -> None:
-    import logging
-
+def test_the_view_draws_the_pointing_ray_to_its_table_target() -> None:
     import cv2
 
-    from placemate.drivers.kinect.camera import Preview
+    from placemate.drivers.kinect.camera import annotate, jpeg_of
     from placemate.runtime.messages import Pointing
 
     ext = camera_at(2.0)
     target = (0.85, 0.6)
     origin = pointing_pose(Body(1.75, 0.75), STAND, "right", target)["right_shoulder"]
-    preview = Preview("127.0.0.1", 0, WEBCAM, ext, logging.getLogger("test"))
-    try:
-        preview.pointing = Pointing("right", origin, target, 0.9)
-        preview.update(np.full((480, 640, 3), 128, np.uint8), None, None)
-        image = cv2.imdecode(np.frombuffer(preview.next_jpeg(b""), np.uint8), cv2.IMREAD_COLOR)
-    finally:
-        preview.close()
+    drawn = annotate(np.full((480, 640, 3), 128, np.uint8), None, None, Pointing("right", origin, target, 0.9),
+                     WEBCAM, ext)
+    image = cv2.imdecode(np.frombuffer(jpeg_of(drawn, 80), np.uint8), cv2.IMREAD_COLOR)
     o = to_optical(ext.to_kinect((target[0], target[1], 0.0)))
     u, v = round(WEBCAM.fx * o[0] / o[2] + WEBCAM.cx), round(WEBCAM.fy * o[1] / o[2] + WEBCAM.cy)
     near = image[max(0, v - 10):v + 11, max(0, u - 10):u + 11].astype(int)
@@ -206,7 +200,8 @@ def test_the_preview_draws_the_pointing_ray_to_its_table_target() -> None:
 @pytest.mark.parametrize(
     ("fields", "field"),
     [({"device": -1}, "device"), ({"fps": 0.0}, "fps"), ({"fx": 500.0}, "fx"), ({"width": 8}, "width"),
-     ({"min_tracking": 1.5}, "min_tracking"), ({"preview_port": 70000}, "preview_port")],
+     ({"min_tracking": 1.5}, "min_tracking"), ({"preview_port": 70000}, "preview_port"),
+     ({"image_rate": -1.0}, "image_rate"), ({"image_rate": 100.0}, "image_rate"), ({"image_width": 8}, "image_width")],
 )
 def test_bad_camera_fields_name_the_field(fields: dict[str, object], field: str) -> None:
     with pytest.raises(ValueError, match=field):
@@ -224,3 +219,50 @@ def test_camera_optical_frame_maps_forward_left_up() -> None:
     assert CAMERA_OPTICAL.to_kinect((0.0, 0.0, 2.0)) == (2.0, -0.0, -0.0)  # along the lens: depth
     assert CAMERA_OPTICAL.to_kinect((1.0, 0.0, 0.0))[1] == -1.0  # image right: the sensor's right
     assert CAMERA_OPTICAL.to_kinect((0.0, 1.0, 0.0))[2] == -1.0  # image down: down
+
+
+def test_images_are_due_a_period_apart_without_bursts_after_a_gap() -> None:
+    from placemate.drivers.kinect.camera import next_due
+
+    assert next_due(0.0, 100.0, 0.2) == pytest.approx(100.2)  # the first: a fresh start
+    assert next_due(100.2, 100.23, 0.2) == pytest.approx(100.4)  # a frame late: the rate kept
+    assert next_due(100.4, 103.0, 0.2) == pytest.approx(103.2)  # after a gap: no burst to catch up
+    due, sent = 0.0, []
+    for frame in range(300):  # 30 frames/s for 10 s
+        now = frame / 30
+        if now >= due:
+            due = next_due(due, now, 0.2)
+            sent.append(now)
+    assert len(sent) in (49, 50, 51)  # 5 a second
+    # Each on the first frame at or after its due time: never closer than a period less a frame.
+    assert min(b - a for a, b in zip(sent, sent[1:], strict=False)) > 0.2 - 1 / 30 - 1e-9
+
+
+def test_the_driver_sends_its_drawn_view_scaled_to_image_width() -> None:
+    import cv2
+
+    from placemate.drivers.kinect.camera import CameraKinect
+    from placemate.runtime.messages import CameraImage
+
+    config = CameraKinectConfig(video=str(dancer_video()), realtime=False, image_rate=5.0, image_width=320)
+    driver = CameraKinect(config)
+    images: list[CameraImage] = []
+    enough = threading.Event()
+
+    def sink(image: CameraImage) -> None:
+        images.append(image)
+        if len(images) >= 3:
+            enough.set()
+
+    driver.send_images(sink)
+    driver.start(lambda frame: None)
+    try:
+        assert enough.wait(90), driver.counts()
+    finally:
+        driver.close()
+    assert all((im.width, im.height) == (320, 306) for im in images)  # 518x496 scaled, aspect kept
+    view = cv2.imdecode(np.frombuffer(images[-1].jpeg, np.uint8), cv2.IMREAD_COLOR)
+    assert view.shape == (306, 320, 3)
+    b, g, r = (view[:, :, i].astype(int) for i in range(3))
+    assert np.count_nonzero((g > 170) & (r < 110) & (b < 110)) > 100  # the skeleton drawn
+    assert driver.counts()["camera_images"] == len(images)
