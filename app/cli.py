@@ -22,6 +22,7 @@ AREA_COMMANDS = {
     "calibrate": ("placemate.processes.tracking.calibrate", "the camera's pose on the table from an ArUco marker"),
     "faces": ("placemate.processes.face.cli", "render the face library (--sheet out.png)"),
     "certs": ("placemate.app.certs", "generate a CA and one TLS certificate per process (deploy/secure.toml)"),
+    "arm": ("placemate.app.arm_cli", "the operator's commands for the arm: `arm recover` after a fault"),
 }
 BENCHES = {
     "bus": "placemate.app.bench_bus",
@@ -287,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--person", default="", help="simulated person's parameters key=value,...")
+    p.add_argument("--person-id", default="",
+                   help="who the trials are with: the planner learns and keeps a profile per id")
     p.add_argument("--timeout", type=float, default=120.0, help="seconds per trial")
     p.add_argument("--json", default="")
     _deploy_args(p, positional=False)

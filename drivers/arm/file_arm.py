@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from placemate.drivers.arm import FileArmConfig
-from placemate.drivers.arm.interface import Done, MotionResult
+from placemate.drivers.arm.interface import Done, MotionResult, Recovered
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.drivers.arm.motion import motion_time
 
@@ -181,6 +181,12 @@ class FileArm:
                 run.paused_total += time.monotonic() - run.paused_at
                 run.paused_at = None
                 self._changed.notify_all()
+
+    def fault(self) -> str | None:
+        return None  # a motion model has no faults
+
+    def recover(self, on_done: Recovered) -> None:
+        on_done("nothing to recover: the file arm has no faults")
 
     def close(self) -> None:
         with self._changed:

@@ -13,10 +13,11 @@ where it is (the robot brakes along its path) and `resume()` sends its remaining
 again (every target is absolute, so a resumed motion ends where it would have).
 
 A reflex or error on the arm (collision, joint limit, lost connection) ends the motion
-with `fault: ...` and latches: later motions are refused with the fault until the arm is
-recovered. Recovery (franky's automatic error recovery) happens only when the operator
-asks for it, by restarting the arm process (`placemate restart arm` or the supervisor's
-restart): the driver then recovers a faulted robot when it connects.
+with `fault: ...` and latches, as do errors the arm reports when the driver connects:
+later motions are refused with the fault until the arm is recovered. Recovery happens
+only when the operator asks (`placemate arm recover`, on the driver thread, between
+motions): a link that no longer answers is connected again, then franky's automatic error
+recovery runs if the arm reports errors.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ import numpy as np
 from placemate.drivers.arm import FrankaArmConfig
 from placemate.drivers.arm.clearance import Clearance
 from placemate.drivers.arm.franka_model import FR3_LOWER, FR3_UPPER, HOME_Q, TOOL_DOWN, FrankaModel, Mount
-from placemate.drivers.arm.interface import Done, MotionResult
+from placemate.drivers.arm.interface import Done, MotionResult, Recovered
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.drivers.arm.motion import GRIPPER_S
 from placemate.runtime.config import SceneConfig, TableConfig
@@ -122,11 +123,12 @@ class FrankaArm:
             self.model.close()
             raise
         self.robot.relative_dynamics_factor = config.speed
+        self._fault: str | None = None  # what faulted the arm
+        self._recovery_failed: str | None = None  # why the last recovery did not clear it
+        # The state thread's readings against a reconnect swapping the robot under it.
+        self._link = threading.Lock()
         if self.robot.has_errors:
-            ok = self.robot.recover_from_errors()
-            log.warning("the arm had errors when connecting; automatic error recovery %s",
-                        "succeeded" if ok else "FAILED")
-        self.fault: str | None = None
+            self._set_fault(f"the arm reported errors when connecting: {self.robot.state.current_errors}")
         self._holding = True  # the person hands the object over before the arm starts
         self._stop = threading.Event()
         self._pause = threading.Condition()
@@ -153,20 +155,21 @@ class FrankaArm:
 
     def _poll_state(self) -> None:
         while not self._closing.wait(1.0 / STATE_HZ):
-            try:
-                self._snapshot = snap = self._read_state()
-            except Exception as e:  # the link is gone: the state keeps its last reading
-                self._set_fault(f"lost connection: {e}")
-                continue
+            with self._link:
+                try:
+                    self._snapshot = snap = self._read_state()
+                except Exception as e:  # the link is gone: the state keeps its last reading
+                    self._set_fault(f"lost connection: {e}")
+                    continue
             covered = self._range
             if covered is not None:
                 np.minimum(covered[0], snap.joints, out=covered[0])
                 np.maximum(covered[1], snap.joints, out=covered[1])
 
     def _set_fault(self, why: str) -> None:
-        if self.fault is None:
-            log.error("arm fault: %s", why)
-            self.fault = why
+        if self._fault is None:
+            log.error("arm fault: %s (placemate arm recover clears it)", why)
+            self._fault = why
 
     # --- the driver thread ---
 
@@ -186,8 +189,8 @@ class FrankaArm:
             joints = np.array(self._snapshot.joints)
             self._range = covered = (joints.copy(), joints.copy())
             try:
-                if self.fault is not None:
-                    raise Refused(f"arm fault: {self.fault}; restart the arm process to recover it")
+                if self._fault is not None:
+                    raise Refused(f"arm fault: {self.fault()}; recover it with `placemate arm recover`")
                 result = body()
             except Stopped:
                 result = MotionResult(kind, False, "stopped")
@@ -195,7 +198,7 @@ class FrankaArm:
                 result = MotionResult(kind, False, str(e))
             except self._franky.Exception as e:
                 self._set_fault(f"{type(e).__name__}: {e}")
-                result = MotionResult(kind, False, f"fault: {self.fault}")
+                result = MotionResult(kind, False, f"fault: {self._fault}")
             except Exception as e:  # a driver bug must not leave the arm busy for ever
                 log.exception("%s failed", kind)
                 result = MotionResult(kind, False, f"driver error: {e}")
@@ -319,7 +322,60 @@ class FrankaArm:
             self._holding = True
         return MotionResult("home", True)
 
+    # --- recovery (on the driver thread, between motions) ---
+
+    def _recover(self) -> str:
+        """Clear the fault: connect again if the link does not answer, then run franky's
+        automatic error recovery if the arm reports errors. What was done, in words."""
+        was = self._fault
+        steps = []
+        try:
+            with self._link:
+                if not self._answers():
+                    self._reconnect()
+                    steps.append("connected again")
+                if self.robot.has_errors:
+                    if not self.robot.recover_from_errors():
+                        raise RuntimeError("franky's automatic error recovery did not clear the arm's errors "
+                                           "(it may need a manual recovery in Desk)")
+                    steps.append("ran the automatic error recovery")
+                self._snapshot = self._read_state()
+        except Exception as e:  # reported in the state and the log; the fault stays
+            why = f"{type(e).__name__}: {e}"
+            if self._fault is None:
+                self._set_fault(why)
+            else:
+                self._recovery_failed = why
+            return f"recovery failed: {why}"
+        self._fault = self._recovery_failed = None
+        if was is None and not steps:
+            return "nothing to recover: the arm reports no fault and no errors"
+        return f"recovered from {was or 'the errors the arm reported'}: {', '.join(steps) or 'nothing left to clear'}"
+
+    def _answers(self) -> bool:
+        """Whether the link reads the robot's state (a broken one raises)."""
+        try:
+            self.robot.state  # noqa: B018 (one reading over the link)
+        except Exception:
+            return False
+        return True
+
+    def _reconnect(self) -> None:
+        # Drop the old link first: the arm and its gripper take one client each.
+        self.robot = self.gripper = None
+        robot, gripper = connect(self.config.hostname, self.config.connect_timeout)
+        robot.relative_dynamics_factor = self.config.speed
+        self.robot, self.gripper = robot, gripper
+
     # --- the Arm interface (called from the process's loop thread) ---
+
+    def fault(self) -> str | None:
+        if self._fault is None or self._recovery_failed is None:
+            return self._fault
+        return f"{self._fault}; recovery failed: {self._recovery_failed}"
+
+    def recover(self, on_done: Recovered) -> None:
+        self._jobs.put(lambda: on_done(self._recover()))
 
     def joint_names(self) -> tuple[str, ...]:
         return tuple(f"fr3_joint{i}" for i in range(1, 8))

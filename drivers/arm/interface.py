@@ -7,6 +7,9 @@ that thread when the motion ends (the process hands the result to its loop). One
 at a time; `stop()` halts the running one promptly. `pause()` holds the running motion
 where it is (nothing moves, its simulated time does not advance) until `resume()`, which
 carries on from there as if the pause had not happened; `stop()` also ends a paused motion.
+
+A fault on the arm (a reflex, a lost connection) latches: `fault()` reports it and motions
+are refused until `recover()`, which the arm process calls only when the operator asks.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ class MotionResult:
 
 
 Done = Callable[[MotionResult], None]
+Recovered = Callable[[str], None]  # what a recovery did, in words for the log
 
 
 class Arm(Protocol):
@@ -67,6 +71,15 @@ class Arm(Protocol):
 
     def resume(self) -> None:
         """Carry on with a paused motion from where it was held; otherwise no effect."""
+        ...
+
+    def fault(self) -> str | None:
+        """Why the arm is faulted (motions are refused until it is recovered), or None."""
+        ...
+
+    def recover(self, on_done: Recovered) -> None:
+        """Try to clear the fault; `on_done(what happened)`, from any thread, when done. Called
+        only while no motion runs; `fault()` afterwards says whether it worked."""
         ...
 
     def close(self) -> None: ...

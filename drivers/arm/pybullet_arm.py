@@ -24,7 +24,7 @@ import pybullet as pb
 
 from placemate.drivers.arm import PybulletArmConfig
 from placemate.drivers.arm.clearance import Clearance
-from placemate.drivers.arm.interface import Done, MotionResult
+from placemate.drivers.arm.interface import Done, MotionResult, Recovered
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.drivers.arm.motion import GRIPPER_S, joint_move_time, joint_waypoints
 from placemate.drivers.arm.sim import PHYSICS_DT, BaxterSim, IKResult
@@ -258,6 +258,12 @@ class PybulletArm:
         with self._pause:
             self._paused = paused
             self._pause.notify_all()
+
+    def fault(self) -> str | None:
+        return None  # the simulation raises no reflexes; a refused target is not a fault
+
+    def recover(self, on_done: Recovered) -> None:
+        on_done("nothing to recover: the simulated Baxter has no faults")
 
     def close(self) -> None:
         self._stop.set()

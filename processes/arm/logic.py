@@ -101,7 +101,11 @@ class ArmCore:
     repeat of a completed one (a commander resending after its own or the arm's restart)
     is answered with that command's result without moving again. While `refusing` is set
     (the commander is gone) new motions are rejected with it; stop and a repeat of the
-    running id are still taken."""
+    running id are still taken.
+
+    The operator's recovery requests (`recover`) run between motions, one at a time, and
+    are answered in the state by `recover_id`. A motion commanded meanwhile is taken: the
+    driver runs it after the recovery (refused if the arm is still faulted)."""
 
     def __init__(self, size: tuple[float, float], valid: np.ndarray | None,
                  completed: Iterable[Completed] = ()) -> None:
@@ -117,6 +121,8 @@ class ArmCore:
         self.target: tuple[float, float] | None = None
         self.placed: tuple[float, float] | None = None
         self.refusing: str | None = None  # why new motions are refused (the commander is gone)
+        self.recovering: int | None = None  # the recovery request being carried out
+        self.recover_id: int | None = None  # the last recovery request answered
         for record in completed:
             self._remember(record)
             self._report(record)
@@ -177,6 +183,22 @@ class ArmCore:
             self.target = xy
         return CommandVerdict("start", cmd.kind, xy)
 
+    def recover(self, rid: int) -> Literal["start", "answered", "ignore"]:
+        """The operator's recovery request `rid`: start it; answer it at once (a motion is
+        running, so there is no fault to recover); or ignore it (a resend of one already
+        answered or running, or another recovery is running: its sender sends it again)."""
+        if self.recovering is not None or rid == self.recover_id:
+            return "ignore"
+        if self.busy:
+            self.recover_id = rid
+            return "answered"
+        self.recovering = rid
+        return "start"
+
+    def recovered(self) -> None:
+        """The running recovery is done: it is answered."""
+        self.recover_id, self.recovering = self.recovering, None
+
     def done(self, result: MotionResult) -> Completed | None:
         """The running command's end; returns its record (None if nothing was running)."""
         cid = self.running_id
@@ -194,7 +216,7 @@ class ArmCore:
         return record
 
     def state(self, joints: dict[str, float], ee: tuple[float, float, float],
-              holding: bool) -> ArmState:
+              holding: bool, fault: str | None = None) -> ArmState:
         return ArmState(joints=joints, ee=ee, holding=holding, busy=self.busy,
                          last_id=self.last_id, last_ok=self.last_ok, error=self.error,
-                         target=self.target, placed=self.placed)
+                         target=self.target, placed=self.placed, fault=fault, recover_id=self.recover_id)

@@ -15,6 +15,11 @@ The arm watches its commander's liveliness. When the commander's token goes (a c
 link), the running motion is paused where it is and new motions are refused; when it comes
 back (its token, or a command from it) the motion resumes, so the commander sees the same
 command finish. After `hold_timeout` seconds gone the motion is stopped for good.
+
+A fault on the arm (a reflex, a lost connection) latches in the driver and shows as
+`fault` in `arm/state`; the driver recovers only when the operator asks, on `arm/recover`
+(`placemate arm recover`): the request is carried out between motions and answered by
+`recover_id` in the state, with `fault` cleared or still saying why.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from placemate.runtime.messages import (
     MAX_PAYLOAD,
     ArmClearance,
     ArmCommand,
+    ArmRecover,
     Header,
     MessageError,
     decode,
@@ -114,7 +120,7 @@ def start(ctx: Context) -> Stop | None:
 
     def publish_state() -> None:
         ee, _ = arm.endpoint_pose()
-        node.publish(core.state(arm.joint_angles(), ee, arm.holding()))
+        node.publish(core.state(arm.joint_angles(), ee, arm.holding(), arm.fault()))
 
     def finished(result: MotionResult) -> None:
         if hold.stop_reason is not None and not result.ok:
@@ -165,6 +171,23 @@ def start(ctx: Context) -> Stop | None:
             return
         on_command(cmd)
 
+    def on_recover(msg: ArmRecover, _header: Header) -> None:
+        verdict = core.recover(msg.id)
+        if verdict == "start":
+            ctx.log.info("recovery %d asked; fault: %s", msg.id, arm.fault() or "none")
+            arm.recover(lambda outcome: node.post(lambda: recovered(outcome)))
+        elif verdict == "answered":
+            ctx.log.info("recovery %d: nothing to recover while a motion is running", msg.id)
+            publish_state()
+
+    def recovered(outcome: str) -> None:
+        core.recovered()
+        if arm.fault() is None:
+            ctx.log.info("recovery %s: %s", core.recover_id, outcome)
+        else:
+            ctx.log.error("recovery %s: %s; the arm stays faulted", core.recover_id, outcome)
+        publish_state()
+
     def commander_gone() -> None:
         hold.gone()
         ctx.log.warning("commander %s gone; holding", opts.commander)
@@ -201,9 +224,14 @@ def start(ctx: Context) -> Stop | None:
         hold.alive = alive  # after the pause: stats that say "gone" imply the arm holds
 
     node.subscribe_raw(ArmCommand.KEY, on_raw)
+    # From any src: operator tools publish under their own names; in secure mode the
+    # router admits the operator's certificate only (runtime.owners).
+    node.subscribe(ArmRecover, on_recover)
     if opts.commander:
         node.watch_alive(on_alive)
-    node.serve_stats(lambda: {"commander_alive": hold.alive, "holds": hold.holds})
+    # `faults` is what `placemate status` prints under the process: the latched fault.
+    node.serve_stats(lambda: {"commander_alive": hold.alive, "holds": hold.holds,
+                              "faults": [fault] if (fault := arm.fault()) else []})
     node.every(STATE_PERIOD_S, publish_state)
     publish_state()
     return arm.close

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
+import os
 import random
-import signal
 import socket
 import sys
 import threading
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
-from placemate.runtime.process import Context, ProcessSpec, Stop
+from placemate.runtime.process import Context, ProcessSpec, Shutdown, Stop, block_stop_signals
 
 LIBFRANKA_PORTS = (1337, 1338)  # the robot's and the gripper's
 
@@ -112,7 +112,8 @@ def start(ctx: Context) -> Stop | None:
 def main(argv: Sequence[str] | None = None) -> int:
     """The simulator alone, without the bus (the arm benchmark runs it like this)."""
     p = argparse.ArgumentParser(prog="python -m placemate.processes.franka_sim.main",
-                                description="serve a simulated FR3 on a loopback address until SIGTERM")
+                                description="serve a simulated FR3 on a loopback address until SIGTERM or until "
+                                            "its parent exits")
     p.add_argument("--hostname", default=FrankaSimOptions.hostname)
     a = p.parse_args(argv)
     try:
@@ -120,9 +121,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:
         print(f"bad --hostname: {e}", file=sys.stderr)
         return 2
+    block_stop_signals()
     done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
-    signal.signal(signal.SIGINT, lambda *_: done.set())
+    # SIGTERM, SIGINT or the caller's death (a killed benchmark) ends it: never an orphan
+    Shutdown(done.set, parent_pid=os.getppid())
     stop = serve(opts.hostname)
     print(f"serving on {opts.hostname}", flush=True)
     done.wait()

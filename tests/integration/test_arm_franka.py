@@ -1,13 +1,19 @@
 """The arm process with the `franka` driver against franky-sim's FR3 on loopback (the
 `franka_sim` process, in its own process group): hover and place over several cells,
 home, a command while moving, an unreachable target refused before any motion, a hold
-while the commander is gone, no second execution after a restart, the simulator stopped
-mid-motion reported as a fault, and a host that does not answer."""
+while the commander is gone, no second execution after a restart, and a host that does
+not answer. Faults: the link cut mid-motion (the simulator frozen) and the simulator
+killed mid-motion are reported in the arm's state and refuse later commands until
+`placemate arm recover` (the real CLI, over the bus) clears them; the recovery fails,
+saying why, while the simulator is down, and succeeds once it is back. franky-sim raises
+no reflex (docs/arm.md, "Tested and not tested"), so these are the faults tested."""
 
 from __future__ import annotations
 
 import math
+import signal
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -22,7 +28,7 @@ from placemate.runtime.config import load_deploy  # noqa: E402
 from placemate.runtime.grid import Grid  # noqa: E402
 from placemate.runtime.messages import ArmCommand, ArmState  # noqa: E402
 from tests.integration.test_arm_hold import planner, wait_commander  # noqa: E402
-from tests.support.harness import Inbox, System, robot_deploy  # noqa: E402
+from tests.support.harness import REPO, Inbox, System, robot_deploy  # noqa: E402
 
 pytestmark = pytest.mark.timeout(300)
 DEPLOY = load_deploy("franka-sim")
@@ -32,7 +38,10 @@ GRID = Grid(TABLE.size, TABLE.grid)
 MOUNT = DEPLOY.processes["arm"].driver_config.mount
 
 
-def start(system: System, tmp_path: Path, host: str, *, sim: bool = True, **arm: object) -> Inbox[ArmState]:
+def start(system: System, tmp_path: Path, host: str, *, sim: bool = True, sim_first: bool = False,
+          **arm: object) -> Inbox[ArmState]:
+    """The simulator and the arm; with `sim_first` the arm starts once the simulator serves
+    (so a short `connect_timeout` need not cover the simulator's start)."""
     system.deploy["table"] = {"size": list(TABLE.size), "grid": list(TABLE.grid)}
     system.deploy["scene"] = robot_deploy("franka-sim.toml")["scene"]
     system.deploy["processes"]["franka_sim"] = {"hostname": host}
@@ -42,11 +51,14 @@ def start(system: System, tmp_path: Path, host: str, *, sim: bool = True, **arm:
                                          "commander": "", **arm}
     if sim:
         system.start("franka_sim")
-    system.start("arm")
+    if not sim_first:
+        system.start("arm")
     system.open()
     states = system.inbox(ArmState)
     if sim:
         system.wait_alive("franka_sim", timeout=60)
+    if sim_first:
+        system.start("arm")
     return states
 
 
@@ -146,20 +158,76 @@ def test_holds_still_while_the_commander_is_gone_and_never_repeats_after_a_resta
     assert not later.busy and math.dist(later.ee, again.ee) < 0.002
 
 
-def test_simulator_stopped_mid_motion_is_a_fault(system: System, tmp_path: Path) -> None:
-    states = start(system, tmp_path, free_loopback())
-    ready(system, states)
+def recover(system: System, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    """`placemate arm recover`, the operator's command, as a subprocess over the bus."""
+    return subprocess.run([sys.executable, "-m", "placemate.app.cli", "arm", "recover", "--deploy", str(system.path),
+                           "--timeout", str(timeout)], cwd=REPO, capture_output=True, text=True,
+                          timeout=timeout + 30, start_new_session=True)
+
+
+def faulted_mid_motion(system: System, states: Inbox[ArmState], cut: signal.Signals) -> ArmState:
+    """Start a long hover, send `cut` to the simulator once the arm moves: the hover ends
+    with the fault, the state reports it, and a new command is refused with it."""
     far = GRID.center(valid_cells()[-1])
     mark = len(states)
     system.publish(ArmCommand(1, "hover", far))
-    states.get(lambda s: s.busy and s.last_id == 1, timeout=10, start=mark)
-    system.kill("franka_sim")
-    system.procs["franka_sim"].wait(timeout=10)
+    first = states.get(lambda s: s.busy and s.last_id == 1, timeout=10, start=mark)
+    states.get(lambda s: s.busy and math.dist(s.ee, first.ee) > 0.01, timeout=20, start=mark)  # moving
+    system.kill("franka_sim", cut)
     fault = states.get(lambda s: not s.busy and s.last_id == 1, timeout=30, start=mark)
-    assert not fault.last_ok and "fault" in (fault.error or ""), fault.error
+    assert not fault.last_ok and (fault.error or "").startswith("fault: "), fault.error
+    assert fault.fault is not None and fault.fault in (fault.error or ""), fault
     # The fault latches: a new motion is refused with it instead of being tried.
     again = send(system, states, ArmCommand(2, "home", None))
-    assert not again.last_ok and "arm fault" in (again.error or ""), again.error
+    assert not again.last_ok and "arm fault" in (again.error or "") and "placemate arm recover" in (again.error or "")
+    assert again.fault == fault.fault
+    return again
+
+
+def moves_again(system: System, states: Inbox[ArmState], cid: int) -> None:
+    xy = GRID.center(valid_cells()[0])
+    done = send(system, states, ArmCommand(cid, "hover", xy), timeout=60)
+    assert done.last_ok and done.fault is None, done.error
+    assert math.dist(done.ee, GEOMETRY.hover_point(xy)) <= 0.01
+
+
+def test_a_link_cut_mid_motion_is_a_fault_until_the_operator_recovers_the_arm(
+        system: System, tmp_path: Path) -> None:
+    states = start(system, tmp_path, free_loopback())
+    ready(system, states)
+    # Frozen, the simulator sends no state and answers nothing: to libfranka the link is cut.
+    faulted = faulted_mid_motion(system, states, signal.SIGSTOP)
+    assert "UDP receive" in (faulted.fault or "") or "Network" in (faulted.fault or ""), faulted.fault
+    system.kill("franka_sim", signal.SIGCONT)  # the link is back; the fault stays until the operator acts
+    later = states.get(start=len(states) + 10, timeout=10)
+    assert later.fault == faulted.fault
+    assert system.stats("arm")["faults"] == [faulted.fault]  # what `placemate status` shows
+    mark = len(states)
+    res = recover(system)
+    assert res.returncode == 0 and "recovered" in res.stdout, res.stdout + res.stderr
+    assert states.get(lambda s: s.recover_id is not None, start=mark).fault is None
+    assert "recovered from" in system.log_tail("arm", 200)
+    assert system.stats("arm")["faults"] == []
+    moves_again(system, states, 3)
+
+
+def test_simulator_killed_mid_motion_is_a_fault_recovered_once_it_is_back(system: System, tmp_path: Path) -> None:
+    states = start(system, tmp_path, free_loopback(), sim_first=True, connect_timeout=10.0)
+    ready(system, states)
+    faulted_mid_motion(system, states, signal.SIGKILL)
+    system.procs["franka_sim"].wait(timeout=10)
+    # Nothing serves the arm: the recovery fails within connect_timeout, saying why.
+    res = recover(system)
+    assert res.returncode == 1 and "still faulted" in res.stderr, res.stdout + res.stderr
+    assert "recovery failed" in res.stderr and "cannot connect to the Franka" in res.stderr, res.stderr
+    refused = send(system, states, ArmCommand(3, "home", None))
+    assert not refused.last_ok and "arm fault" in (refused.error or "")
+    # The simulator is back (a fresh FR3 at its start pose): the recovery connects again.
+    system.start("franka_sim")
+    system.wait_alive("franka_sim", timeout=60)
+    res = recover(system)
+    assert res.returncode == 0 and "recovered" in res.stdout, res.stdout + res.stderr
+    moves_again(system, states, 4)
 
 
 def test_a_host_that_does_not_answer_is_a_clear_error(system: System, tmp_path: Path) -> None:

@@ -31,7 +31,7 @@ from placemate.runtime import bus as busmod
 from placemate.runtime.bus import zenoh_config
 from placemate.runtime.client import Client
 from placemate.runtime.config import BusConfig, ConfigError, build, load_deploy
-from placemate.runtime.messages import ArmCommand, ArmState, Header, TrialControl, TrialEvent, encode
+from placemate.runtime.messages import ArmCommand, ArmRecover, ArmState, Header, TrialControl, TrialEvent, encode
 from placemate.runtime.owners import Identities
 from tests.support.harness import REPO, Inbox, System, free_port, robot_deploy
 
@@ -160,7 +160,7 @@ def test_access_control_denies_by_default_and_grants_each_owner_its_own() -> Non
     assert _granted(acl, "arm", "put") == {f"{ns}/arm/state"}
     assert _granted(acl, "planner", "put") == {f"{ns}/{k}" for k in ("scene", "planner/belief", "planner/action",
                                                                       "arm/command", "trial/control", "trial/event")}
-    assert _granted(acl, "operator", "put") == {f"{ns}/trial/control"}
+    assert _granted(acl, "operator", "put") == {f"{ns}/arm/recover", f"{ns}/trial/control"}
     assert _granted(acl, "face", "put") == set()
     assert _granted(acl, "tracking", "liveliness_token") == {f"{ns}/alive/tracking"}
     assert _granted(acl, "operator", "liveliness_token") == set()
@@ -327,6 +327,21 @@ def test_only_the_planner_moves_the_arm(secure: Secure) -> None:
     controls.get(lambda c: c.trial == 103, timeout=10)
     assert [c.trial for c in controls.messages()] == [102, 103]
     assert secure.system.procs["supervisor"].poll() is None
+
+
+def test_only_the_operator_recovers_the_arm(secure: Secure) -> None:
+    """Tracking's and the planner's certificates ask the arm to recover: the router refuses
+    both; the operator's request reaches the arm, which answers it (the file driver has
+    nothing to recover)."""
+    watcher = secure.client("face")
+    watcher.node.serve_stats()
+    states: Inbox[ArmState] = watcher.inbox(ArmState, sources=("arm",))
+    states.get(timeout=10)
+    for identity, rid in (("tracking", 201), ("planner", 202), ("operator", 203)):
+        _put_then_barrier(secure.client(identity), [ArmRecover(rid)], ["arm", "face"])
+    answer = states.get(lambda s: s.recover_id == 203, timeout=10)
+    assert answer.fault is None
+    assert not [s for s in states.messages() if s.recover_id in (201, 202)], "a forbidden recovery reached the arm"
 
 
 def _forger(secure: Secure, identity: str) -> zenoh.Session:
