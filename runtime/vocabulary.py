@@ -95,6 +95,7 @@ PHRASES: dict[tuple[str, ...], tuple[str, str]] = {
     # behind: away from the person, toward the robot
     ("behind",): (DIR, "behind"),
     ("in", "back", "of"): (DIR, "behind"),
+    ("in", "back", "on"): (DIR, "behind"),  # Whisper writes "of" as "on" (docs/speech.md)
     ("further", "from", "me"): (DIR_ROBOT, "behind"),
     ("farther", "from", "me"): (DIR_ROBOT, "behind"),
     ("away", "from", "me"): (DIR_ROBOT, "behind"),
@@ -181,6 +182,17 @@ def object_phrases(
         if words[-1].endswith(("s", "sh", "ch", "x")):
             names[(*words[:-1], words[-1] + "es")] = canonical
     return names
+
+
+# Words an open-vocabulary recogniser (Whisper) writes for an object's name, measured on the
+# synthesised tuning set; the parser reads them as the object when the scene has it.
+HEARD_AS: dict[str, tuple[str, ...]] = {
+    "cup": ("curb",),
+    "bowl": ("ball",),
+    "fork": ("fog", "board"),
+}
+# Words it writes for a "no" (never for a "yes": a misheard yes is the worst error).
+NO_HEARD_AS = frozenset({"run", "note"})
 
 
 def words_of(objects: Iterable[str], synonyms: Mapping[str, str] | None = None) -> set[str]:

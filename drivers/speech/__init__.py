@@ -2,10 +2,10 @@
 
 Every driver delivers `Heard` utterances (text plus timing) from its own thread through
 `on_heard`; the speech process parses them and publishes. `text` replays a timed
-transcript, `wav` recognises audio files offline (Whisper tiny.en by default, or
-pocketsphinx: `recognizer = "..."`), `mic` a live microphone, `sim` speaks for the
+transcript, `wav` recognises audio files offline (Whisper tiny.en by default, or Moonshine
+tiny or pocketsphinx: `recognizer = "..."`), `mic` a live microphone, `sim` speaks for the
 simulated person (and, with `audio = true`, runs the whole chain: espeak-ng, noise,
-pocketsphinx). Heavy imports (pocketsphinx, faster-whisper, scipy) happen only inside
+pocketsphinx). Heavy imports (pocketsphinx, faster-whisper, moonshine, scipy) happen only inside
 `make_speech`.
 """
 
@@ -21,7 +21,9 @@ from placemate.runtime.config import DEPLOY_PATH, TableConfig
 from placemate.runtime.messages import Action, TrialControl
 
 VAD_MODES = (0, 1, 2, 3)
-RECOGNIZERS = ("whisper", "pocketsphinx")
+# docs/speech.md compares them; "pocketsphinx-words": its language model also holds single
+# direction words ("left")
+RECOGNIZERS = ("whisper", "moonshine", "pocketsphinx", "pocketsphinx-words")
 
 
 @dataclass(frozen=True)
@@ -97,10 +99,10 @@ class WavSpeechConfig:
     realtime: bool = True
     gap: float = 1.0  # s of silence between clips of a folder
     loop: bool = False
-    recognizer: str = "whisper"  # or "pocketsphinx" (docs/speech.md compares them)
+    recognizer: str = "whisper"  # or "moonshine", "pocketsphinx", "pocketsphinx-words"
     # whisper's gate: reject below this average token log-probability / above this no-speech
     # probability; a yes/no needs at least min_answer_logprob
-    min_logprob: float = -1.0
+    min_logprob: float = -1.2
     max_no_speech: float = 0.6
     min_answer_logprob: float = -0.9
     answer_check: bool = True  # a yes/no must also be heard by pocketsphinx
@@ -140,7 +142,7 @@ class MicSpeechConfig:
     rate: int = 0
     retry: float = 1.0  # s between attempts to open a lost device again
     recognizer: str = "whisper"
-    min_logprob: float = -1.0
+    min_logprob: float = -1.2
     max_no_speech: float = 0.6
     min_answer_logprob: float = -0.9
     answer_check: bool = True
@@ -199,8 +201,9 @@ class SceneInfo:
 def recognizer_config(c: WavSpeechConfig | MicSpeechConfig | SimSpeechConfig) -> Any:
     from placemate.drivers.speech.recognizer import RecognizerConfig
 
+    bare_words = isinstance(c, (WavSpeechConfig, MicSpeechConfig)) and c.recognizer == "pocketsphinx-words"
     return RecognizerConfig(oov_margin=c.oov_margin, min_confidence=c.min_confidence,
-                            vad_mode=c.vad_mode, vad_window=c.vad_window)
+                            vad_mode=c.vad_mode, vad_window=c.vad_window, bare_words=bare_words)
 
 
 def make_recognizer(c: WavSpeechConfig | MicSpeechConfig | SimSpeechConfig, objects: Sequence[str],
@@ -215,6 +218,13 @@ def make_recognizer(c: WavSpeechConfig | MicSpeechConfig | SimSpeechConfig, obje
             min_logprob=c.min_logprob, max_no_speech=c.max_no_speech,
             min_answer_logprob=c.min_answer_logprob, answer_check=c.answer_check,
             endpointer=endpointer), cache_dir)
+    if isinstance(c, (WavSpeechConfig, MicSpeechConfig)) and c.recognizer == "moonshine":
+        from placemate.drivers.speech.moonshine import MoonshineConfig, MoonshineRecognizer
+        from placemate.drivers.speech.recognizer import RecognizerConfig
+
+        endpointer = RecognizerConfig(vad_mode=c.vad_mode, vad_window=c.vad_window)
+        return MoonshineRecognizer(objects, synonyms, MoonshineConfig(
+            answer_check=c.answer_check, endpointer=endpointer), cache_dir)
     from placemate.drivers.speech.recognizer import Recognizer
 
     return Recognizer(objects, synonyms, recognizer_config(c), cache_dir)

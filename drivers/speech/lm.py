@@ -35,14 +35,21 @@ def _ngrams(words: Sequence[str], n: int) -> Iterable[tuple[str, ...]]:
     return (tuple(words[i : i + n]) for i in range(len(words) - n + 1))
 
 
+# Direction words a person may say alone ("left!"); `bare_words` adds them as sentences.
+BARE_WORDS = ("left", "right", "front", "back", "behind", "closer", "further")
+BARE_SHARE = 0.1  # of the training sentences
+
+
 def training_sentences(
     objects: Sequence[str],
     synonyms: Mapping[str, str] | None,
     n: int = 4000,
     seed: int = 0,
+    bare_words: bool = False,
 ) -> list[list[str]]:
     """Tokenised training sentences: generated answers and references over the scene's
-    objects, synonyms spoken as themselves."""
+    objects, synonyms spoken as themselves; with `bare_words`, a tenth of them a single
+    direction word."""
     rng = random.Random(seed)
     names = list(objects) + [s for s, target in (synonyms or {}).items() if target != ROBOT_REF]
     canonical = {s: t for s, t in (synonyms or {}).items()}
@@ -50,6 +57,8 @@ def training_sentences(
         Ref(d, o) for d in SPOKEN.objects for o in names
     ]
     out: list[list[str]] = []
+    if bare_words:
+        out += [[BARE_WORDS[i % len(BARE_WORDS)]] for i in range(int(BARE_SHARE * n))]
     while len(out) < n:
         answer = rng.choice([True, False, None])
         k = rng.choice([0, 1, 1, 1, 2, 2, 3]) if answer is not None else rng.choice([1, 1, 2, 3])

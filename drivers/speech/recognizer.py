@@ -51,6 +51,7 @@ class RecognizerConfig:
     topn: int = 8  # Gaussians per codebook scored per frame (pocketsphinx's default: 4)
     phone_beam: float = 1e-20  # the phone decoder only scores: a narrower beam is enough
     phone_lw: float = 2.0  # weight of the bundled phone trigram model
+    bare_words: bool = False  # the language model also holds single direction words ("left")
 
 
 @dataclass(frozen=True)
@@ -130,7 +131,7 @@ class Recognizer:
         cmudict = os.path.join(model, "en-us", "cmudict-en-us.dict")
         wanted = words_of(objects, synonyms) | template_words()
         prons = _pronunciations(wanted, cmudict)
-        sents = training_sentences(list(objects), synonyms)
+        sents = training_sentences(list(objects), synonyms, bare_words=config.bare_words)
         sents = [[w for w in s if w in prons] for s in sents]
         named = {w for name in [*objects, *(synonyms or {})] for w in tokens(name) if w != ","}
         missing = sorted(w for w in named if w not in prons)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -32,19 +31,16 @@ from typing import Any
 
 import numpy as np
 
-from placemate.drivers.speech.recognizer import RATE, Hearing, Recognizer, RecognizerConfig, Stream
-from placemate.runtime.vocabulary import AFFIRM, PHRASES, tokens
+from placemate.drivers.speech.recognizer import RATE, Hearing, RecognizerConfig
+from placemate.drivers.speech.transcriber import Transcribing, plain
 
-# Placing sentences in the style the person speaks: Whisper takes it as earlier context.
-PROMPT = ("Put it to the left of the {a}. Wrong, a bit more to the right. Yeah, that's it. "
+# Placing sentences in the style the person speaks: Whisper takes it as earlier context. The
+# bare "Left." first makes a lone direction word likelier (measured: docs/speech.md).
+PROMPT = ("Left. Put it to the left of the {a}. Wrong, a bit more to the right. Yeah, that's it. "
           "No, in front of the {b}. Behind it. Not quite. Near the {names}.")
 MIN_WINDOW_S = 5
 MAX_WINDOW_S = 30
 TOKENS_PER_S = 4  # a generous bound on how many tokens a second of speech needs
-
-# Words that may make an utterance a yes or a no ("right" by context).
-ANSWER_WORDS = frozenset({w for phrase, (kind, _) in PHRASES.items() if kind == AFFIRM
-                          for w in phrase} | {"right"})
 
 _models: dict[tuple[str, int], Any] = {}
 _models_lock = threading.Lock()
@@ -55,7 +51,7 @@ class WhisperConfig:
     """The gate (in Whisper's own units; docs/speech.md has the measurements) and the
     endpointer (as for pocketsphinx)."""
 
-    min_logprob: float = -1.0  # average log-probability per token
+    min_logprob: float = -1.2  # average log-probability per token
     max_no_speech: float = 0.6
     min_answer_logprob: float = -0.9  # a yes/no is accepted only above this
     answer_check: bool = True  # decode an utterance that may hold an answer with pocketsphinx too
@@ -91,15 +87,6 @@ def _model(threads: int) -> Any:
         return _models[key]
 
 
-def plain(text: str) -> str:
-    """Whisper's written text as the parser's words: lower case, sentence ends as commas
-    (clause boundaries), other punctuation dropped ("Yes. Yes." -> "yes, yes")."""
-    text = re.sub(r"[.!?;:]+", ",", text.lower())
-    text = re.sub(r"[^a-z0-9', ]+", " ", text)
-    text = re.sub(r"\s*,[\s,]*", ", ", text)
-    return " ".join(text.split()).strip(", ")
-
-
 def _unrepeated(text: str, cut: bool) -> str:
     """Each clause once: a small model can loop on one ("left, left, left"); when it ran
     into the length limit its last clause is unfinished and dropped."""
@@ -109,13 +96,13 @@ def _unrepeated(text: str, cut: bool) -> str:
     return ", ".join(dict.fromkeys(clauses))
 
 
-class WhisperRecognizer:
+class WhisperRecognizer(Transcribing):
     """Whisper tiny.en behind the same begin/feed/finish/stream calls as `Recognizer`."""
 
     def __init__(self, objects: Sequence[str], synonyms: Mapping[str, str] | None,
                  config: WhisperConfig, cache_dir: Path | None = None) -> None:
+        super().__init__(objects, synonyms, config.endpointer, config.answer_check, cache_dir)
         self.whisper = config
-        self.config = config.endpointer  # what `Stream` reads
         self.model = _model(config.threads)
         from faster_whisper.tokenizer import Tokenizer
 
@@ -124,35 +111,10 @@ class WhisperRecognizer:
         text = " " + PROMPT.format(a=names[0], b=names[-1], names=", the ".join(names))
         self.prompt = self.model.get_prompt(self.tokenizer, self.tokenizer.encode(text),
                                             without_timestamps=True)
-        self.vocabulary: frozenset[str] = frozenset()  # open: any word
-        self.checker = (Recognizer(objects, synonyms, config.endpointer, cache_dir)
-                        if config.answer_check else None)
-        self._checking = False  # the checker is inside an utterance
-        self.redecoded = 0
-        self._audio: list[bytes] = []
-
-    # pocketsphinx hears each utterance while it is spoken, so that at its end only its
-    # final search remains; its result is only asked for when Whisper's text may hold an
-    # answer, otherwise the utterance is closed unread at the next one's start.
-
-    def begin(self) -> None:
-        self._audio = []
-        if self.checker is not None:
-            if self._checking:
-                self.checker.finish()
-            self.checker.begin()
-            self._checking = True
-
-    def feed(self, pcm: bytes) -> None:
-        self._audio.append(pcm)
-        if self.checker is not None:
-            self.checker.feed(pcm)
 
     def finish(self, start: float = 0.0, end: float = 0.0) -> Hearing | None:
-        pcm = b"".join(self._audio)
-        self._audio = []
-        x = np.frombuffer(pcm, dtype="<i2").astype(np.float32) / 32768.0
-        if len(x) < RATE // 10:
+        x = self.take_audio()
+        if x is None:
             return None
         text, logprob, no_speech = self.transcribe(x)
         if not text:
@@ -164,11 +126,7 @@ class WhisperRecognizer:
             rejected = f"no speech (probability {no_speech:.2f} > {w.max_no_speech})"
         elif logprob < w.min_logprob:
             rejected = f"unsure (log-probability {logprob:.2f} < {w.min_logprob})"
-        check = None
-        if self.checker is not None and not rejected and ANSWER_WORDS & set(tokens(text)):
-            second = self.checker.finish(start, end)
-            self._checking = False
-            check = second.text if second is not None and second.accepted else ""
+        check = None if rejected else self.answer_check(text, start, end)
         return Hearing(text, confidence, start, end, rejected,
                        answer_ok=logprob >= w.min_answer_logprob, check=check)
 
@@ -193,12 +151,3 @@ class WhisperRecognizer:
         return (_unrepeated(text, cut=len(ids) >= room), float(result.scores[0]),
                 float(result.no_speech_prob))
 
-    def decode(self, pcm: bytes) -> Hearing | None:
-        self.begin()
-        self.feed(pcm)
-        return self.finish(0.0, len(pcm) / (2 * RATE))
-
-    utterances = Recognizer.utterances
-
-    def stream(self) -> Stream:
-        return Stream(self)  # type: ignore[arg-type]

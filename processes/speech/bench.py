@@ -17,9 +17,11 @@ does). Per recogniser:
   reference;
 - latency: from the utterance's last audio frame to its expression parsed and encoded;
   speech end to expression adds the endpointer's wait for silence (synthesised set, whose
-  speech ends 0.3 s before the clip).
-The recognisers are loaded once each, before measuring. pocketsphinx (the previous default)
-is the baseline of the same run.
+  speech ends 0.3 s before the clip). Wall-clock figures move with whatever else the
+  machine runs; the process's CPU time over the same span (every thread) and the
+  endpointer's wait (audio time) do not, so they are printed too.
+The recognisers are loaded once each, before measuring; the targets are checked for the
+default (the `wav` driver's), the others are its baselines in the same run.
 """
 
 from __future__ import annotations
@@ -87,6 +89,8 @@ def evaluate(clips: list[Clip], recognizer: Any) -> dict[str, Any]:
     from placemate.runtime.messages import Header, encode
 
     latencies: list[float] = []
+    cpu: list[float] = []  # the process's CPU time for the same span (every thread)
+    waits: list[float] = []  # audio from the speech's end until the endpointer closed it
     speech_to_expr: list[float] = []
     right = commands = answers = answers_right = false_yes = false_no = 0
     unrelated = through = unsure = 0
@@ -100,7 +104,7 @@ def evaluate(clips: list[Clip], recognizer: Any) -> dict[str, Any]:
         heard: list[str] = []
         for i in range(0, len(pcm), n):
             frame = pcm[i : i + n].tobytes()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             h = stream.push(frame) if len(frame) == 2 * n else None
             if h is None and i + n >= len(pcm):
                 h = stream.close(b"" if len(frame) == 2 * n else frame)
@@ -116,12 +120,14 @@ def evaluate(clips: list[Clip], recognizer: Any) -> dict[str, Any]:
                 continue
             encode(expr, Header(time.time(), "speech", 0))
             done = time.perf_counter() - t0
+            cpu.append(time.process_time() - c0)
             affirm = expr.affirm if expr.affirm is not None else affirm
             refs.update(expr.refs)
             latencies.append(done)
             if c.speech_end is not None:
                 heard_at = min(len(pcm), i + n) / 16000.0
-                speech_to_expr.append(max(0.0, heard_at - c.speech_end) + done)
+                waits.append(max(0.0, heard_at - c.speech_end))
+                speech_to_expr.append(waits[-1] + done)
         e = c.expected
         false_yes += affirm is True and e.affirm is not True
         false_no += affirm is False and e.affirm is not False
@@ -145,23 +151,22 @@ def evaluate(clips: list[Clip], recognizer: Any) -> dict[str, Any]:
         "yes_no": answers_right / answers if answers else float("nan"),
         "false_yes": false_yes, "false_no": false_no, "through": through, "unrelated": unrelated, "unsure": unsure,
         "latency_p50_ms": 1000 * _pct(latencies, 50), "latency_p99_ms": 1000 * _pct(latencies, 99),
+        "cpu_p50_ms": 1000 * _pct(cpu, 50), "cpu_p99_ms": 1000 * _pct(cpu, 99),
+        "endpointer_wait_p50_ms": 1000 * _pct(waits, 50),
         "speech_end_p50_ms": 1000 * _pct(speech_to_expr, 50),
         "speech_end_p99_ms": 1000 * _pct(speech_to_expr, 99),
         "misses": misses,
     }
 
 
-def recognizers(cache: Path) -> dict[str, Any]:
-    from placemate.drivers.speech.recognizer import Recognizer, RecognizerConfig
-    from placemate.drivers.speech.whisper import WhisperConfig, WhisperRecognizer
+def recognizers(cache: Path, names: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """Every recogniser (or those named), built as the `wav` driver builds it by default."""
+    from placemate.drivers.speech import RECOGNIZERS, WavSpeechConfig, make_recognizer
 
     out: dict[str, Any] = {}
-    for name, build in (
-        ("whisper", lambda: WhisperRecognizer(OBJECTS, SYNONYMS, WhisperConfig(), cache)),
-        ("pocketsphinx", lambda: Recognizer(OBJECTS, SYNONYMS, RecognizerConfig(), cache)),
-    ):
+    for name in names or RECOGNIZERS:
         t0 = time.perf_counter()
-        out[name] = build()
+        out[name] = make_recognizer(WavSpeechConfig(path=".", recognizer=name), OBJECTS, SYNONYMS, cache)
         print(f"{name}: loaded in {time.perf_counter() - t0:.2f} s")
     return out
 
@@ -171,10 +176,11 @@ def _line(name: str, r: dict[str, Any], real: dict[str, Any]) -> str:
             f"| {real['false_yes']} / {real['false_no']} | {r['right']}/{r['commands']} ({r['accuracy']:.1%}) "
             f"| {r['answers_right']}/{r['answers']} | {r['false_yes']} / {r['false_no']} "
             f"| {r['through']}/{r['unrelated']} | {r['latency_p50_ms']:.0f} / {r['latency_p99_ms']:.0f} "
-            f"| {r['speech_end_p50_ms']:.0f} / {r['speech_end_p99_ms']:.0f} |")
+            f"| {r['speech_end_p50_ms']:.0f} / {r['speech_end_p99_ms']:.0f} "
+            f"| {r['cpu_p50_ms']:.0f} / {r['cpu_p99_ms']:.0f} | {r['endpointer_wait_p50_ms']:.0f} |")
 
 
-def bench(part: str = "reporting") -> dict[str, Any]:
+def bench(part: str = "reporting", names: tuple[str, ...] | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
     synth = synth_clips(part)
     real = real_clips(part)
@@ -182,22 +188,28 @@ def bench(part: str = "reporting") -> dict[str, Any]:
           f"unrelated) made in {time.perf_counter() - t0:.1f} s; {len(real)} real clips")
     results: dict[str, Any] = {}
     with TemporaryDirectory() as tmp:
-        for name, rec in recognizers(Path(tmp)).items():
+        for name, rec in recognizers(Path(tmp), names).items():
             t0 = time.perf_counter()
             results[name] = {"synth": evaluate(synth, rec), "real": evaluate(real, rec)}
             print(f"{name}: measured in {time.perf_counter() - t0:.0f} s")
     print("| recognizer | real commands right | real unrelated/noise giving an expression "
           "| real false yes / no | synth accuracy | synth yes/no right | synth false yes / no "
           "| synth unrelated giving an expression | latency after the last audio p50 / p99 ms "
-          "| speech end to expression p50 / p99 ms |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| speech end to expression p50 / p99 ms | CPU after the last audio p50 / p99 ms "
+          "| endpointer wait p50 ms |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, r in results.items():
         print(_line(name, r["synth"], r["real"]))
     for name, r in results.items():
         for where in ("real", "synth"):
             for m in r[where]["misses"]:
                 print(f"  {name} {where} miss: {m}")
-    best = results["whisper"]
+    from placemate.drivers.speech import WavSpeechConfig
+
+    default = WavSpeechConfig(path=".").recognizer
+    if default not in results:
+        return _json(results)
+    best = results[default]
     checks = {
         "real commands >= 90%": best["real"]["accuracy"] >= TARGETS["real_commands"],
         "real unrelated <= 1 in 40": best["real"]["through"] / max(1, best["real"]["unrelated"])
@@ -210,7 +222,11 @@ def bench(part: str = "reporting") -> dict[str, Any]:
         "speech end to expression p99 <= 600 ms": best["synth"]["speech_end_p99_ms"] <= TARGETS["p99_ms"],
     }
     for what, ok in checks.items():
-        print(f"whisper target {what}: {'met' if ok else 'MISSED'}")
+        print(f"{default} (the default) target {what}: {'met' if ok else 'MISSED'}")
+    return _json(results)
+
+
+def _json(results: dict[str, Any]) -> dict[str, Any]:
     return {"speech": {name: {where: {k: (round(v, 4) if isinstance(v, float) else v)
                                       for k, v in r[where].items() if k != "misses"}
                               for where in ("synth", "real")}

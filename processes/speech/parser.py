@@ -10,7 +10,10 @@ refer to. A direction with no object refers to the held object's current positio
 "left on the X", "right on the X" and "in front on the X" mean "of the X": recognisers
 that write what they hear often write "of" as "on" (measured: most of Whisper's misses on
 "right of the X"), which outweighs "right on the X" meaning "exactly on it"; say "on top
-of the X" for that.
+of the X" for that. For the same reason "and" between a direction and an object is "of"
+("left and the cup", "on top and the cup"), and a few words Whisper writes for an object's
+name stand for it when the scene has that object (`HEARD_AS`: "curb" for the cup), and
+two for a "no" ("run" for "wrong", "note" for "nope"; none for a "yes").
 
 "right" means a direction or "correct" by context: "to the right", "right of the
 spoon", "more right" and a bare "right" are directions; "right there", "that's right",
@@ -32,6 +35,8 @@ from placemate.runtime.vocabulary import (
     DIR_ROBOT,
     FILLERS,
     FURTHER,
+    HEARD_AS,
+    NO_HEARD_AS,
     NOT,
     OBJ,
     PHRASES,
@@ -134,12 +139,31 @@ def _is_direction(item: _Item) -> bool:
     return item.kind in (DIR, DIR_OBJ, DIR_ROBOT, CLOSER, FURTHER)
 
 
+def _names(objects: Iterable[str], synonyms: Mapping[str, str] | None) -> dict[tuple[str, ...], str]:
+    """The scene's object phrases, and the words a recogniser writes for them ("curb")."""
+    names = object_phrases(objects, synonyms)
+    for words, canonical in list(names.items()):
+        for near in HEARD_AS.get(" ".join(words), ()):
+            names.setdefault((near,), canonical)
+    return names
+
+
 def _on_as_of(items: list[_Item]) -> list[_Item]:
-    """Drop the "on" of "left on the cup", "right on the cup" (see the module docstring)."""
-    return [it for j, it in enumerate(items)
-            if not (it == _Item(DIR_OBJ, "on") and 0 < j < len(items) - 1
-                    and items[j - 1].kind == DIR and items[j - 1].value in ("left", "right", "front")
-                    and items[j + 1].kind == OBJ)]
+    """Drop the "on" of "left on the cup", "right on the cup", "in front on the cup", and the
+    "and" of "left and the cup", "on top and the cup" (see the module docstring)."""
+    out = []
+    for j, it in enumerate(items):
+        if it in (_Item(DIR_OBJ, "on"), _Item(AND, "")) and 0 < j < len(items) - 1 \
+                and items[j + 1].kind == OBJ:
+            k = j - 1
+            while k > 0 and items[k] == _Item(OTHER, "top"):
+                k -= 1
+            before = items[k]
+            if (before.kind == DIR and before.value in ("left", "right", "front")
+                    or it.kind == AND and _is_direction(before)):
+                continue
+        out.append(it)
+    return out
 
 
 def _object_after(items: Sequence[_Item], j: int) -> tuple[str | None, int]:
@@ -203,7 +227,8 @@ def parse(
     """Parse one utterance. `objects` are the scene's object names; `synonyms` maps other
     spoken names to them (e.g. {"mug": "cup"}; a synonym may map to "robot" for the held
     object). Unknown words are ignored; nothing known gives affirm None and no refs."""
-    items = _on_as_of(_items(tokens(text), object_phrases(objects, synonyms)))
+    words = ["no" if w in NO_HEARD_AS else w for w in tokens(text)]
+    items = _on_as_of(_items(words, _names(objects, synonyms)))
     affirm: bool | None = None
     refs: list[Ref] = []
     negate_next = False

@@ -108,6 +108,13 @@ TABLE: list[tuple[str, bool | None, list[tuple[str, str]]]] = [
     ("to the right on the cup", None, [("right", "cup")]),
     ("in front on the fork", None, [("front", "fork")]),
     ("left, on the cup", None, [("left", R), ("on", "cup")]),
+    ("in back on the cup", None, [("behind", "cup")]),
+    # "of" written as "and", and near-words for the scene's objects ("curb" for the cup)
+    ("on the left and the fork", None, [("left", "fork")]),
+    ("on top and the fork", None, [("on", "fork")]),
+    ("to the left of the spoon and the fork", None, [("left", "spoon"), ("left", "fork")]),
+    ("on the left on the curb", None, [("left", "cup")]),
+    ("next to the ball", None, [("near", "bowl")]),
     # numbers and "stop" say nothing about placing
     ("three three four six nine two", None, []),
     ("stop", None, []),
@@ -221,3 +228,16 @@ def test_the_simulated_persons_sentences_parse_to_what_it_meant() -> None:
                     assert (got.affirm, set(got.refs)) == (answer, set(refs)), variant
                     checked += 1
     assert checked > 1000
+
+
+def test_near_words_stand_for_an_object_only_when_the_scene_has_it() -> None:
+    assert parse("left of the ball", ["bowl", "cup"]).refs == (Ref("left", "bowl"),)
+    assert parse("left of the ball", ["cup"]).refs == (Ref("left", ROBOT_REF),)
+    # a scene object of that name wins over the near-word
+    assert parse("left of the ball", ["bowl", "ball"]).refs == (Ref("left", "ball"),)
+
+
+def test_words_whisper_writes_for_a_no_are_a_no() -> None:
+    assert parse("run, more to the right", OBJECTS) == Expression(
+        "run, more to the right", False, (Ref("right", ROBOT_REF),))
+    assert parse("note", OBJECTS).affirm is False

@@ -21,11 +21,11 @@ from placemate.runtime.config import TableConfig
 from placemate.runtime.messages import ROBOT_REF, Expression, Ref
 
 pytest.importorskip("faster_whisper", reason="needs the whisper extra: pip install 'placemate[whisper]'")
+from placemate.drivers.speech.transcriber import plain  # noqa: E402
 from placemate.drivers.speech.whisper import (  # noqa: E402
     WhisperConfig,
     WhisperRecognizer,
     _unrepeated,
-    plain,
 )
 
 AUDIO = Path(__file__).resolve().parents[2] / "data" / "audio"
@@ -162,7 +162,7 @@ def test_wav_driver_uses_whisper_by_default(tmp_path: Path) -> None:
 
 
 def test_recognizer_field_is_checked() -> None:
-    with pytest.raises(ValueError, match="^recognizer: must be one of whisper, pocketsphinx"):
+    with pytest.raises(ValueError, match="^recognizer: must be one of whisper, moonshine, pocketsphinx, "):
         WavSpeechConfig(path="x.wav", recognizer="sphinx")
     with pytest.raises(ValueError, match="^max_no_speech: "):
         WavSpeechConfig(path="x.wav", max_no_speech=2.0)
