@@ -5,8 +5,9 @@ and `planner/action` (`TrialFollower`).
 
 The step in force follows the planner: step 0 from the trial's start, step k + 1 after the
 action of step k (the person answers the robot's last action). Like the planner, a stop
-ends only the trial it names and a repeated start of the running trial changes nothing
-(neither may redirect the person mid-trial); a place or a stop ends the trial.
+ends only the trial it names and a repeated start of the running trial, or a repeated
+action, changes nothing (neither may redirect the person mid-trial, and the planner repeats
+them for processes that join mid-trial); a place or a stop ends the trial.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ class TrialFollower:
         self.person: SimulatedPerson | None = None
         self.trial: int | None = None
         self.held_xy: XY | None = None
+        self.step = 0  # the step the person is in
 
     def on_trial(self, control: TrialControl) -> None:
         if control.cmd == "stop" and control.trial != self.trial:
@@ -72,6 +74,7 @@ class TrialFollower:
             return
         self.person = SimulatedPerson(control.scenario, self.objects, self.grid)
         self.trial = control.trial
+        self.step = 0
         self.renderer.person_step(self.person, Cue(control.trial, 0, None, None))
 
     def on_action(self, action: Action) -> None:
@@ -80,6 +83,9 @@ class TrialFollower:
         if action.kind == "place":
             self._end()
             return
+        if action.step + 1 <= self.step:
+            return  # re-announced for a process that joined late: this person has answered it
+        self.step = action.step + 1
         if action.kind == "hover" and action.xy is not None:
             self.held_xy = action.xy
         self.renderer.person_step(self.person, Cue(action.trial, action.step + 1, action, self.held_xy))

@@ -95,3 +95,20 @@ def test_a_stop_or_a_start_without_a_scenario_leaves_no_person(caplog: pytest.Lo
         f.on_trial(start(4, None))
     assert r.told == [("gone", None)] and f.person is None
     assert "trial 4 has no scenario" in caplog.text
+
+
+def test_a_repeated_action_changes_nothing_but_a_late_joiner_follows_it() -> None:
+    """The planner repeats the trial's start and last action for a process that joins
+    mid-trial; a follower that has answered them already must not answer twice."""
+    f, r = follower()
+    f.on_trial(start(2))
+    first = hover(2, 0, (0.3, 0.4))
+    f.on_action(first)
+    r.told.clear()
+    f.on_trial(start(2))
+    f.on_action(first)
+    assert r.told == []
+    late, rl = follower()
+    late.on_trial(start(2))
+    late.on_action(first)
+    assert rl.told[-1] == ("step", Cue(2, 1, first, (0.3, 0.4)))
