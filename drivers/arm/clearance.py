@@ -13,8 +13,10 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -25,6 +27,14 @@ from placemate.runtime.grid import Grid
 CACHE_ENV = "PLACEMATE_CACHE"
 # Bump when the model or the validity rule changes in a way the hash cannot see.
 MAP_VERSION = 1
+
+
+class IK(Protocol):
+    """What `map_cells` reads of an IK solution."""
+
+    ok: bool
+    q: np.ndarray
+    position_error: float
 
 
 @dataclass(frozen=True)
@@ -76,39 +86,47 @@ def compute_clearance(table: TableConfig, scene: SceneConfig,
         world.close()
 
 
-def _compute(world: object, table: TableConfig) -> Clearance:
-    from placemate.drivers.arm.kinematics import LOWER, UPPER
-    from placemate.drivers.arm.sim import BaxterSim
-
-    assert isinstance(world, BaxterSim)
-    grid = Grid(table.size, table.grid)
+def map_cells(grid: Grid, geometry: ArmGeometry, solve_ik: Callable[[Sequence[float], np.ndarray], IK],
+              home_q: np.ndarray, rejected: Callable[[np.ndarray], bool]) -> Clearance:
+    """The map of any arm: each cell's hover pose (IK from `home_q`) and release pose (IK
+    from the hover's), valid when both solve and `rejected` (joint limits, contacts) holds
+    for none of the hover, halfway and release poses."""
     gx, gy = grid.shape
     valid = np.zeros((gx, gy), dtype=bool)
     hover_q = np.full((gx, gy, 7), np.nan)
     release_q = np.full((gx, gy, 7), np.nan)
     error = np.full((gx, gy), np.inf)
-    g = world.geometry
     for ix in range(gx):
         for iy in range(gy):
             xy = grid.center((ix, iy))
-            hover = world.solve_ik(g.hover_point(xy), seed=world.home_pose)
+            hover = solve_ik(geometry.hover_point(xy), home_q)
             error[ix, iy] = hover.position_error
             if not hover.ok:
                 continue
-            release = world.solve_ik(g.release_point(xy), seed=hover.q)
+            release = solve_ik(geometry.release_point(xy), hover.q)
             error[ix, iy] = max(hover.position_error, release.position_error)
             if not release.ok:
                 continue
-            poses = (hover.q, (hover.q + release.q) / 2, release.q)
-            if any(np.any(q < LOWER) or np.any(q > UPPER) for q in poses):
-                continue
-            if any(_touches(world, q) for q in poses):
+            if any(rejected(q) for q in (hover.q, (hover.q + release.q) / 2, release.q)):
                 continue
             valid[ix, iy] = True
-            hover_q[ix, iy] = hover.q
-            release_q[ix, iy] = release.q
-    world.set_arm(world.home_pose)
+            hover_q[ix, iy], release_q[ix, iy] = hover.q, release.q
     return Clearance(valid, hover_q, release_q, error)
+
+
+def _compute(world: object, table: TableConfig) -> Clearance:
+    from placemate.drivers.arm.kinematics import LOWER, UPPER
+    from placemate.drivers.arm.sim import BaxterSim
+
+    assert isinstance(world, BaxterSim)
+
+    def rejected(q: np.ndarray) -> bool:
+        return bool(np.any(q < LOWER) or np.any(q > UPPER)) or _touches(world, q)
+
+    result = map_cells(Grid(table.size, table.grid), world.geometry,
+                       lambda point, seed: world.solve_ik(point, seed=seed), world.home_pose, rejected)
+    world.set_arm(world.home_pose)
+    return result
 
 
 def _touches(world: object, q: np.ndarray) -> bool:
@@ -119,28 +137,34 @@ def _touches(world: object, q: np.ndarray) -> bool:
     return bool(world.contacts())
 
 
-def load_or_compute(table: TableConfig, scene: SceneConfig, geometry: ArmGeometry | None = None,
-                    cache_dir: Path | None = None) -> Clearance:
-    """The map from the cache if present, else computed and written there."""
-    g = geometry or ArmGeometry()
-    folder = cache_dir if cache_dir is not None else default_cache_dir()
-    path = folder / f"clearance-{clearance_key(table, scene, g)}.npz"
+def cached(path: Path, shape: tuple[int, int], compute: Callable[[], Clearance]) -> Clearance:
+    """The map in the `.npz` at `path` if it is there and of this grid's `shape`, else
+    `compute()`d and written there (atomically: a damaged file is recomputed and replaced)."""
     if path.is_file():
         try:
             with np.load(path) as data:
-                cached = Clearance(data["valid"].astype(bool), data["hover_q"], data["release_q"],
-                                   data["error"])
-            if cached.valid.shape == tuple(table.grid):
-                return cached
+                found = Clearance(data["valid"].astype(bool), data["hover_q"], data["release_q"],
+                                  data["error"])
+            if found.valid.shape == shape:
+                return found
         except (OSError, ValueError, KeyError):
-            pass  # a damaged cache file is recomputed and replaced
-    result = compute_clearance(table, scene, g)
-    folder.mkdir(parents=True, exist_ok=True)
+            pass  # recomputed below
+    result = compute()
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
     np.savez(tmp, valid=result.valid, hover_q=result.hover_q, release_q=result.release_q,
              error=result.error)
     tmp.replace(path)
     return result
+
+
+def load_or_compute(table: TableConfig, scene: SceneConfig, geometry: ArmGeometry | None = None,
+                    cache_dir: Path | None = None) -> Clearance:
+    """The map from the cache if present, else computed and written there."""
+    g = geometry or ArmGeometry()
+    folder = cache_dir if cache_dir is not None else default_cache_dir()
+    return cached(folder / f"clearance-{clearance_key(table, scene, g)}.npz", tuple(table.grid),
+                  lambda: compute_clearance(table, scene, g))
 
 
 def clearance_map(table: TableConfig, scene: SceneConfig, cache_dir: Path | None = None, *,

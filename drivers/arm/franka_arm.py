@@ -37,7 +37,7 @@ import numpy as np
 from placemate.drivers.arm import FrankaArmConfig
 from placemate.drivers.arm.clearance import Clearance
 from placemate.drivers.arm.franka_model import FR3_LOWER, FR3_UPPER, HOME_Q, TOOL_DOWN, FrankaModel, Mount
-from placemate.drivers.arm.interface import Done, MotionResult, Recovered
+from placemate.drivers.arm.interface import Done, MotionResult, Recovered, Refused, Stopped
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.drivers.arm.motion import GRIPPER_S
 from placemate.runtime.config import SceneConfig, TableConfig
@@ -49,14 +49,6 @@ GRIPPER_SPEED = 0.05  # m/s, the Franka Hand's top finger speed
 OVER_TOLERANCE = 0.01
 MOTION_RETRIES = 2
 log = logging.getLogger("placemate.arm.franka")
-
-
-class Stopped(Exception):
-    """The running motion was halted by `stop()`."""
-
-
-class Refused(Exception):
-    """The motion cannot be done (out of reach, would touch something, not holding, faulted)."""
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -24,7 +23,7 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from placemate.drivers.arm.clearance import Clearance, default_cache_dir
+from placemate.drivers.arm.clearance import Clearance, cached, default_cache_dir, map_cells
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.runtime.config import SceneConfig, TableConfig
 from placemate.runtime.grid import Grid
@@ -214,29 +213,8 @@ def clearance_key(table: TableConfig, scene: SceneConfig, geometry: ArmGeometry,
 def compute_clearance(table: TableConfig, scene: SceneConfig, geometry: ArmGeometry, mount: Mount) -> Clearance:
     model = FrankaModel(table, scene, mount)
     try:
-        grid = Grid(table.size, table.grid)
-        gx, gy = table.grid
-        valid = np.zeros((gx, gy), dtype=bool)
-        hover_q = np.full((gx, gy, 7), np.nan)
-        release_q = np.full((gx, gy, 7), np.nan)
-        error = np.full((gx, gy), np.inf)
-        for ix in range(gx):
-            for iy in range(gy):
-                xy = grid.center((ix, iy))
-                hover = model.solve_ik(geometry.hover_point(xy), seed=model.home_q)
-                error[ix, iy] = hover.position_error
-                if not hover.ok:
-                    continue
-                release = model.solve_ik(geometry.release_point(xy), seed=hover.q)
-                error[ix, iy] = max(hover.position_error, release.position_error)
-                if not release.ok:
-                    continue
-                poses = (hover.q, (hover.q + release.q) / 2, release.q)
-                if any(model.touching(q) for q in poses):
-                    continue
-                valid[ix, iy] = True
-                hover_q[ix, iy], release_q[ix, iy] = hover.q, release.q
-        return Clearance(valid, hover_q, release_q, error)
+        return map_cells(Grid(table.size, table.grid), geometry,
+                         lambda point, seed: model.solve_ik(point, seed=seed), model.home_q, model.touching)
     finally:
         model.close()
 
@@ -245,18 +223,5 @@ def load_or_compute(table: TableConfig, scene: SceneConfig, geometry: ArmGeometr
                     cache_dir: Path | None = None) -> Clearance:
     """The Franka's map from the cache if present, else computed and written there."""
     folder = cache_dir if cache_dir is not None else default_cache_dir()
-    path = folder / f"clearance-franka-{clearance_key(table, scene, geometry, mount)}.npz"
-    if path.is_file():
-        try:
-            with np.load(path) as data:
-                cached = Clearance(data["valid"].astype(bool), data["hover_q"], data["release_q"], data["error"])
-            if cached.valid.shape == tuple(table.grid):
-                return cached
-        except (OSError, ValueError, KeyError):
-            pass  # a damaged cache file is recomputed and replaced
-    result = compute_clearance(table, scene, geometry, mount)
-    folder.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-    np.savez(tmp, valid=result.valid, hover_q=result.hover_q, release_q=result.release_q, error=result.error)
-    tmp.replace(path)
-    return result
+    return cached(folder / f"clearance-franka-{clearance_key(table, scene, geometry, mount)}.npz",
+                  tuple(table.grid), lambda: compute_clearance(table, scene, geometry, mount))

@@ -19,6 +19,15 @@ from dataclasses import dataclass
 from typing import Protocol
 
 
+class Stopped(Exception):
+    """A driver's running motion was halted by `stop()`."""
+
+
+class Refused(Exception):
+    """A driver cannot do the motion (out of reach, would touch something, not holding,
+    faulted); its text becomes the result's error."""
+
+
 @dataclass(frozen=True)
 class MotionResult:
     """How a motion ended. `target` is the xy the arm used (None for home); `placed` is

@@ -24,7 +24,7 @@ import pybullet as pb
 
 from placemate.drivers.arm import PybulletArmConfig
 from placemate.drivers.arm.clearance import Clearance
-from placemate.drivers.arm.interface import Done, MotionResult, Recovered
+from placemate.drivers.arm.interface import Done, MotionResult, Recovered, Refused, Stopped
 from placemate.drivers.arm.kinematics import ArmGeometry
 from placemate.drivers.arm.motion import GRIPPER_S, joint_move_time, joint_waypoints
 from placemate.drivers.arm.sim import PHYSICS_DT, BaxterSim, IKResult
@@ -38,14 +38,6 @@ SETTLE_STEPS = 24
 SETTLE_MAX_S = 2.0
 OVER_TOLERANCE = 0.01
 log = logging.getLogger("placemate.arm.pybullet")
-
-
-class Stopped(Exception):
-    """The running motion was halted by `stop()`."""
-
-
-class Refused(Exception):
-    """The motion cannot be done (out of reach, would touch something, not holding)."""
 
 
 @dataclass(frozen=True)
