@@ -96,13 +96,15 @@ class RobotClient:
         return box
 
     def sees(self, process: str, timeout: float = 20.0) -> bool:
-        """The process's liveliness token becomes visible within `timeout` (the bus routes to
-        it): asked again while the new session is still joining the router."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if any(True for _ in self.session.liveliness().get(f"{self.ns}/alive/{process}", timeout=2.0)):
-                return True
-        return False
+        """The process's liveliness token reaches this session within `timeout` (the bus
+        routes to it); a subscriber with history sees a token declared before it."""
+        seen = threading.Event()
+        sub = self.session.liveliness().declare_subscriber(f"{self.ns}/alive/{process}",
+                                                           lambda _sample: seen.set(), history=True)
+        try:
+            return seen.wait(timeout)
+        finally:
+            sub.undeclare()
 
     def grid(self) -> TableGrid:
         scene = self.ask("scene")
