@@ -13,7 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Protocol
@@ -32,9 +32,14 @@ MAP_VERSION = 1
 class IK(Protocol):
     """What `map_cells` reads of an IK solution."""
 
-    ok: bool
-    q: np.ndarray
-    position_error: float
+    @property
+    def ok(self) -> bool: ...
+
+    @property
+    def q(self) -> np.ndarray: ...
+
+    @property
+    def position_error(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -86,7 +91,7 @@ def compute_clearance(table: TableConfig, scene: SceneConfig,
         world.close()
 
 
-def map_cells(grid: Grid, geometry: ArmGeometry, solve_ik: Callable[[Sequence[float], np.ndarray], IK],
+def map_cells(grid: Grid, geometry: ArmGeometry, solve_ik: Callable[[tuple[float, float, float], np.ndarray], IK],
               home_q: np.ndarray, rejected: Callable[[np.ndarray], bool]) -> Clearance:
     """The map of any arm: each cell's hover pose (IK from `home_q`) and release pose (IK
     from the hover's), valid when both solve and `rejected` (joint limits, contacts) holds
@@ -137,7 +142,7 @@ def _touches(world: object, q: np.ndarray) -> bool:
     return bool(world.contacts())
 
 
-def cached(path: Path, shape: tuple[int, int], compute: Callable[[], Clearance]) -> Clearance:
+def cached(path: Path, shape: tuple[int, ...], compute: Callable[[], Clearance]) -> Clearance:
     """The map in the `.npz` at `path` if it is there and of this grid's `shape`, else
     `compute()`d and written there (atomically: a damaged file is recomputed and replaced)."""
     if path.is_file():

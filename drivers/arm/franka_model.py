@@ -214,7 +214,8 @@ def compute_clearance(table: TableConfig, scene: SceneConfig, geometry: ArmGeome
     model = FrankaModel(table, scene, mount)
     try:
         return map_cells(Grid(table.size, table.grid), geometry,
-                         lambda point, seed: model.solve_ik(point, seed=seed), model.home_q, model.touching)
+                         lambda point, seed: model.solve_ik(point, seed=seed), model.home_q,
+                         lambda q: bool(model.touching(q)))
     finally:
         model.close()
 
