@@ -26,6 +26,7 @@ from placemate.app.evaluation import (
     format_table,
     reachable_cells,
     results_json,
+    unreachable_goals,
 )
 from placemate.drivers.sim.person import PERSON_PRESETS, PersonParams
 from placemate.processes.planner.model import PROFILES
@@ -71,7 +72,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--no-adapt", action="store_true",
                    help="the planner does not learn the person (the fixed model of before)")
     p.add_argument("--goals", default="reachable", choices=GOAL_CHOICES,
-                   help="goal cells: those the holding arm reaches (clearance map) or all")
+                   help="goal cells: those the holding arm reaches (clearance map), all, or only those "
+                        "it cannot reach (to measure its offer of the nearest reachable cell)")
     p.add_argument("--deploy", default=None, help="take the table and scene from a deploy file")
     p.add_argument("--cache-dir", default=None,
                    help="where the clearance map is cached (default: the arm package's, "
@@ -229,13 +231,21 @@ def cli(argv: list[str]) -> int:
         print(f"placemate eval: {deploy_path}: {e}", file=sys.stderr)
         return EXIT_USAGE
     cache_dir = None if a.cache_dir is None else Path(a.cache_dir)
+    goal_cells = None
     if a.goals == "reachable":
         with _stdout_to_stderr():  # pybullet prints a banner on the C-level stdout
             valid, goals_note = reachable_cells(table, scene, cache_dir)
+    elif a.goals == "unreachable":
+        try:
+            with _stdout_to_stderr():
+                valid, goal_cells, goals_note = unreachable_goals(table, scene, cache_dir)
+        except ValueError as e:
+            print(f"placemate eval: {e}", file=sys.stderr)
+            return EXIT_USAGE
     else:
         valid, goals_note = None, "all cells (--goals all)"
     arm = arm_model()
-    evaluator = Evaluator(settings, table, scene, valid, arm)
+    evaluator = Evaluator(settings, table, scene, valid, arm, goal_cells)
     print(f"profile {settings.profile}, H={settings.horizon}, C={settings.width}, "
           f"{settings.trials} trials per row, seed {settings.seed}; goals: {goals_note}; "
           f"arm motion: {arm.name}", file=sys.stderr)

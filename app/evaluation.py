@@ -10,7 +10,11 @@ Per trial:
 - success: the error is within the grid's ADE (8.89 cm on the thesis's grid);
 - steps: the planner steps until the place (inclusive);
 - time: steps x step period plus the arm's motion time for every hover and place.
-A trial that has not placed after `max_steps` ends there: it counts as a failure, with its
+A trial is stepped as the planner process steps it (`processes/planner/reach.py`): given the
+cells the arm reaches, the robot offers the nearest reachable cell when the belief holds the
+goal out of reach, and a yes places there (a failure by the metric above unless that cell is
+within the ADE of the goal, counted apart as `nearest`); a trial that has not placed after
+`max_steps` ends there (the robot takes the object home): it counts as a failure, with its
 error measured to the belief's argmax and its steps and time as spent.
 
 With `session` N > 1 every trial of a row is a session of N consecutive trials with the same
@@ -34,15 +38,17 @@ from placemate.drivers.sim.person import PersonParams, SimulatedPerson
 from placemate.drivers.sim.scenario import make_scenario
 from placemate.processes.planner.model import ModelConfig, Observation, PlacementModel
 from placemate.processes.planner.profile import PersonProfile
+from placemate.processes.planner.reach import UNREACHABLE_MIN, Limits, Reach
+from placemate.processes.planner.session import action_message
 from placemate.processes.planner.solver import SolverConfig
 from placemate.processes.planner.trial import TrialCore
 from placemate.runtime.config import SceneConfig, TableConfig
-from placemate.runtime.grid import Grid
-from placemate.runtime.messages import CONFIGS, TASKS, Scenario
+from placemate.runtime.grid import XY, Cell, Grid
+from placemate.runtime.messages import CONFIGS, TASKS, Action, Scenario
 
 XYZ = tuple[float, float, float]
 MotionTime = Callable[[str, XYZ, XYZ], float]
-GOAL_CHOICES = ("reachable", "all")
+GOAL_CHOICES = ("reachable", "all", "unreachable")
 Z95 = 1.959963984540054
 
 # The fallback arm model, used only when the arm package (drivers.arm) is not there: the
@@ -133,6 +139,10 @@ class TrialResult:
     goal_xy: tuple[float, float]
     placed_xy: tuple[float, float]
     index: int = 0  # the trial's place within its session (0: the first, or no session)
+    # How it ended: "goal", "nearest_reachable" (a yes to the offer) or "max_steps"
+    reason: str = "goal"
+    reachable: bool = True  # the arm reaches the final goal's cell (or no mask is given)
+    nearest: bool = False  # an unreachable goal, placed at the reachable cell nearest to it
 
     def to_json(self) -> dict[str, Any]:
         """NaN (no error or placed point: a trial on the bus that never placed) becomes null."""
@@ -149,6 +159,9 @@ class TrialResult:
             "steps": self.steps,
             "goal_xy": list(self.goal_xy),
             "placed_xy": [num(v) for v in self.placed_xy],
+            "reason": self.reason,
+            "reachable": self.reachable,
+            "nearest": self.nearest,
         }
 
 
@@ -166,6 +179,8 @@ class RowSummary:
     unplaced: int
     wall_s: float
     index: int | None = None  # the trial index within the session, for a session's rows
+    unreachable: int = 0  # trials whose goal the arm cannot reach
+    nearest: int = 0  # of those, placed at the reachable cell nearest to the goal
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -178,6 +193,8 @@ class RowSummary:
             "time_s": self.time_s.to_json(),
             "steps": self.steps.to_json(),
             "unplaced": self.unplaced,
+            "unreachable": self.unreachable,
+            "nearest": self.nearest,
             "wall_s": self.wall_s,
         }
 
@@ -198,6 +215,8 @@ def summarize(results: Sequence[TrialResult], wall_s: float = 0.0,
         steps=t_interval([float(r.steps) for r in results], floor=0.0),
         unplaced=sum(not r.placed for r in results),
         wall_s=wall_s,
+        unreachable=sum(not r.reachable for r in results),
+        nearest=sum(r.nearest for r in results),
     )
 
 
@@ -246,6 +265,21 @@ def reachable_cells(
     if valid.sum() < 2:
         raise ValueError("clearance map: fewer than two reachable cells; check the scene")
     return valid, f"{int(valid.sum())} of {valid.size} cells reachable (clearance map)"
+
+
+def unreachable_goals(
+    table: TableConfig, scene: SceneConfig, cache_dir: Path | None
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """Goals only where the holding arm cannot reach, to measure the robot's offer of the
+    nearest reachable cell: the clearance map the planner is held to, the cells the goals
+    are drawn from (`Evaluator(..., valid, goal_cells=...)`) and a note. ValueError when
+    there is no clearance map or the arm reaches every cell."""
+    valid, note = reachable_cells(table, scene, cache_dir)
+    if valid is None:
+        raise ValueError(f"goals: unreachable needs the arm's clearance map; {note}")
+    if valid.all():
+        raise ValueError("goals: unreachable: the arm reaches every cell of this scene")
+    return valid, ~valid, f"the {int((~valid).sum())} cells the arm cannot reach; planner: {note}"
 
 
 @dataclass(frozen=True)
@@ -297,6 +331,7 @@ class Evaluator:
         scene: SceneConfig | None = None,
         valid: np.ndarray | None = None,
         arm: ArmModel | None = None,
+        goal_cells: np.ndarray | None = None,
     ) -> None:
         self.settings = settings
         self.table = table or TableConfig()
@@ -306,14 +341,18 @@ class Evaluator:
             o.name: (float(o.xy[0]), float(o.xy[1])) for o in self.scene.objects
         }
         self.model = PlacementModel(self.grid, self.objects, ModelConfig(profile=settings.profile))
-        self.valid = valid
+        self.valid = valid  # the cells the arm reaches (None: all), as the planner is told
+        # where goals are drawn (None: the reachable cells); goals outside `valid` are
+        # the robot's to say it cannot reach and offer the nearest reachable cell
+        self.goal_cells = valid if goal_cells is None else goal_cells
+        self.reach = None if valid is None else Reach(self.grid, valid, UNREACHABLE_MIN)
         self.arm = arm or ArmModel()
 
     def scenario(self, task: str, trial: int, index: int = 0) -> Scenario:
         """The scenario of trial `trial` of `task` (of its session's trial `index`): the same
         for every configuration; a session's first trial is the trial without sessions."""
         seq = [self.settings.seed, TASKS.index(task), trial] + ([index] if index else [])
-        return make_scenario(task, np.random.default_rng(seq), self.valid, self.grid,
+        return make_scenario(task, np.random.default_rng(seq), self.goal_cells, self.grid,
                              self.settings.person, self.settings.goal_jitter)
 
     def run_trial(self, config: str, task: str, trial: int) -> TrialResult:
@@ -330,7 +369,10 @@ class Evaluator:
 
     def session_trial(self, config: str, task: str, trial: int, index: int,
                       profile: PersonProfile) -> tuple[TrialResult, PersonProfile]:
-        """One trial with the person's `profile`; its result and the profile learned."""
+        """One trial with the person's `profile`; its result and the profile learned. The
+        trial is stepped as the planner process steps it (`reach.Limits`): with a reachable
+        mask, the offer of the nearest reachable cell; always, the step limit. The person
+        hears what the robot would publish (`session.action_message`)."""
         s = self.settings
         scenario = self.scenario(task, trial, index)
         person = SimulatedPerson(scenario, self.objects, self.grid, s.person)
@@ -338,26 +380,29 @@ class Evaluator:
         solver = SolverConfig(horizon=s.horizon, width=s.width,
                               seed=s.seed + trial + index * s.trials)
         core = TrialCore(self.model, solver, config, self.valid, profile=profile, adapt=s.adapt)
+        limits = Limits(core, self.reach, s.max_steps)
         arm_xyz = self.arm.home
         elapsed = 0.0
-        last = None
-        for _ in range(s.max_steps):
+        action: Action | None = None
+        while not core.done and not limits.at_limit:
             step = core.step_index
-            act = person.act(step, last, core.held_xy)
-            last = core.step(Observation(pointing=act.pointing, answer=act.answer, refs=act.refs))
+            act = person.act(step, action, core.held_xy)
+            decision = limits.step(Observation(pointing=act.pointing, answer=act.answer,
+                                               refs=act.refs))
+            action = action_message(trial, step, self.grid, decision, self.scene.held, limits.offer)
             elapsed += s.step_period
-            if last.kind in ("hover", "place") and last.cell is not None:
+            if decision.kind in ("hover", "place") and decision.cell is not None:
                 # A place goes down from the hover point and back up to it.
-                over = (*self.grid.center(last.cell), self.arm.hover_z)
-                elapsed += self.arm.motion_time(last.kind, arm_xyz, over)
+                over = (*self.grid.center(decision.cell), self.arm.hover_z)
+                elapsed += self.arm.motion_time(decision.kind, arm_xyz, over)
                 arm_xyz = over
-            if last.kind == "place":
-                break
-        placed = last is not None and last.kind == "place" and last.cell is not None
-        if placed and last is not None and last.cell is not None:
-            cell = last.cell
+        placed = action is not None and action.kind == "place" and action.cell is not None
+        if placed and action is not None and action.cell is not None:
+            cell = action.cell
+            reason = "nearest_reachable" if limits.offer is not None else "goal"
         else:
             cell = self.grid.cell(int(np.argmax(core.belief)))
+            reason = "max_steps"
         placed_xy = self.grid.center(cell)
         goal = person.final_goal()
         error = math.dist(goal, placed_xy)
@@ -373,7 +418,18 @@ class Evaluator:
             goal_xy=goal,
             placed_xy=placed_xy,
             index=index,
+            reason=reason,
+            reachable=self.nearest_cell(goal) is None,
+            nearest=placed and self.nearest_cell(goal) == cell,
         ), core.learned()
+
+    def nearest_cell(self, goal: XY) -> Cell | None:
+        """The reachable cell nearest to an unreachable goal's cell, where the robot should
+        offer to place; None for a goal the arm reaches (or with no reachable mask)."""
+        cell = self.grid.cell_of(goal)
+        if self.valid is None or self.valid[cell]:
+            return None
+        return self.grid.nearest_valid(self.valid, cell)
 
     def run(
         self, progress: Callable[[int, int, str], None] | None = None
@@ -420,6 +476,8 @@ def format_table(rows: Sequence[RowSummary], thesis: bool = False) -> str:
     lines = [header, "-" * len(header)]
     for r in rows:
         unplaced = f"  ({r.unplaced} not placed)" if r.unplaced else ""
+        if r.unreachable:
+            unplaced += f"  ({r.nearest} of {r.unreachable} unreachable goals at the nearest cell)"
         index = pad if r.index is None else f"{r.index + 1:<6}"
         lines.append(
             f"{r.task:<8} {r.config:<7} {index}{_fmt(r.success, 100.0):<20} {_fmt(r.error_cm, 1, 2):<20} "

@@ -7,6 +7,8 @@ person's own bias, noise and outliers), answer the robot's last hover question (
 mishearing rate) and say a referring expression (a relation that is true of the goal, or
 with some rate a false one; relative to a scene object, or relative to the held object's
 position: "a little to the left").
+To the robot's offer of the nearest cell it reaches (a hover whose `Action.unreachable`
+names the cell it cannot reach) it says yes when that cell is its goal's or a neighbour of it.
 In the complex task the person is hesitant before the goal switch: it points at the first goal
 but neither answers nor refers.
 
@@ -39,7 +41,9 @@ _SPEECH_STREAM = 2
 
 
 class ActionLike(Protocol):
-    """The robot action the person responds to: a planner `Action` or a solver `Decision`."""
+    """The robot action the person responds to: a planner `Action` or a solver `Decision`.
+    An `Action` may also carry `unreachable`: the hover is the robot's offer of the nearest
+    cell it reaches, the belief holding the goal to be in that cell out of its reach."""
 
     @property
     def kind(self) -> str: ...
@@ -245,7 +249,13 @@ class SimulatedPerson:
         answer: bool | None = None
         hovered = action.cell if action is not None and action.kind == "hover" else None
         if hovered is not None and u_answer < p.p_answer:
-            answer = tuple(hovered) == goal_cell
+            # "I can't reach there; the nearest I can reach is here": the person takes the
+            # offer when "there" is where they want the object, give or take a cell (they
+            # cannot tell a cell from its neighbour at arm's length), as they would take a
+            # hover over the goal itself.
+            there = getattr(action, "unreachable", None)
+            answer = tuple(hovered) == goal_cell or (
+                there is not None and max(abs(there[0] - goal_cell[0]), abs(there[1] - goal_cell[1])) <= 1)
             if u_misheard < p.p_misheard:
                 answer = not answer
         refs: tuple[Ref, ...] = ()

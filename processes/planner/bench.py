@@ -41,6 +41,8 @@ OBJECTS = {o.name: (float(o.xy[0]), float(o.xy[1])) for o in DEFAULT_OBJECTS}
 GRIDS = ((9, 15), (18, 30))
 CASES = [(g, h, c) for g in GRIDS for h in (1, 2, 3) for c in (4, 8)] + [((18, 30), 3, 5)]
 TARGETS_MS = {((9, 15), 2, 8): 1.0, ((9, 15), 3, 8): 10.0, ((18, 30), 3, 5): 25.0}
+FIXED_CASE = ((9, 15), 2, 8)  # the adapting planner beside the fixed model
+FIXED_ROUNDS = 5
 DECISIONS = 300
 WARMUP = 10
 TRIALS = 200
@@ -55,21 +57,23 @@ def _percentile(xs: list[float], q: float) -> float:
 
 
 def latency(shape: tuple[int, int], horizon: int, width: int, decisions: int = DECISIONS,
-            seed: int = 0) -> list[float]:
-    """Seconds per decision (update + plan, GYR, calibrated) along simulated trials."""
+            seed: int = 0, adapt: bool = True) -> list[float]:
+    """Seconds per decision (update + plan, GYR, calibrated) along simulated trials, the
+    planner learning the person (`adapt`) or with the fixed model."""
     grid = Grid(TABLE, shape)
     model = PlacementModel(grid, OBJECTS, ModelConfig())
     rng = np.random.default_rng(seed)
     times: list[float] = []
     trial = 0
-    core = TrialCore(model, SolverConfig(horizon=horizon, width=width, seed=seed), "GYR")
+    core = TrialCore(model, SolverConfig(horizon=horizon, width=width, seed=seed), "GYR",
+                     adapt=adapt)
     goal = grid.center(grid.cell(int(rng.integers(grid.n))))
     refs = [Ref(d, name) for name in OBJECTS for d in ("left", "right", "front", "behind")]
     while len(times) < decisions + WARMUP:
         if core.done or core.step_index >= MAX_STEPS:
             trial += 1
             core = TrialCore(model, SolverConfig(horizon=horizon, width=width, seed=trial),
-                             "GYR")
+                             "GYR", adapt=adapt)
             goal = grid.center(grid.cell(int(rng.integers(grid.n))))
         hovered = core.hovered
         answer = None if hovered is None else grid.cell_of(goal) == hovered
@@ -252,6 +256,18 @@ def bench() -> dict[str, Any]:
               flush=True)
         rows.append({"grid": list(shape), "horizon": horizon, "width": width,
                      "p50_ms": round(p50, 4), "p99_ms": round(p99, 4)})
+    # The cost of learning the person, beside the fixed model in the same run (alternating
+    # rounds, so both see the same load).
+    shape, horizon, width = FIXED_CASE
+    fixed_ts: list[float] = []
+    adapt_ts: list[float] = []
+    for _ in range(FIXED_ROUNDS):
+        fixed_ts += latency(shape, horizon, width, adapt=False)
+        adapt_ts += latency(shape, horizon, width)
+    fixed_p50, adapt_p50 = 1e3 * _percentile(fixed_ts, 50), 1e3 * _percentile(adapt_ts, 50)
+    print(f"  {shape[0]}x{shape[1]} H={horizon} C={width}, {FIXED_ROUNDS} alternating rounds: learning "
+          f"the person p50 {adapt_p50:.3f} ms, the fixed model {fixed_p50:.3f} ms "
+          f"({adapt_p50 / fixed_p50:.2f}x)", flush=True)
     print(f"success over {TRIALS} simple GY trials with the simulated person (9x15, H={HORIZON}):")
     ours_success, ours_times = run_trials(ours, f"placemate (C={WIDTH})")
     pouct_success, pouct_times = run_trials(pouct(POUCT_SIMS),
@@ -270,6 +286,9 @@ def bench() -> dict[str, Any]:
         "placemate": {"success": ours_success, "p50_ms": round(ours_p50, 4),
                       "horizon": HORIZON, "width": WIDTH},
         "ratio": round(ratio, 2),
+        "fixed_model": {"grid": list(shape), "horizon": horizon, "width": width,
+                        "p50_ms": round(fixed_p50, 4), "adapt_p50_ms": round(adapt_p50, 4),
+                        "ratio": round(adapt_p50 / fixed_p50, 3)},
     }
 
 

@@ -52,7 +52,7 @@ from placemate.processes.planner.model import PROFILES, ModelConfig, PlacementMo
 from placemate.processes.planner.profile import FOLDER as PEOPLE_FOLDER
 from placemate.processes.planner.profile import PersonProfile, ProfileStore
 from placemate.processes.planner.profile import SaveError as ProfileSaveError
-from placemate.processes.planner.reach import Reach
+from placemate.processes.planner.reach import UNREACHABLE_MIN, Reach
 from placemate.processes.planner.session import (
     PreviewPacer,
     Setup,
@@ -107,7 +107,7 @@ class PlannerOptions:
     reachable_only: bool = True  # HOVER/PLACE only where the arm's clearance map allows
     # with reachable_only: from this belief mass on unreachable cells the robot says it cannot
     # reach there and offers the nearest reachable cell (a yes places there)
-    unreachable_min: float = 0.9
+    unreachable_min: float = UNREACHABLE_MIN
     max_steps: int = 150  # a trial not placed after this many steps: say so, home, aborted
     # learn each person's pointing offset and spread and error rates (calibrated profile);
     # false: the fixed model, for a person who cannot answer (a replayed recording)

@@ -38,7 +38,7 @@ NEUTRAL_MIX = 0.02
 # 20 pseudo-answers a few errors move an estimate little, and the bounds keep a yes/no and
 # a reference worth at least a likelihood ratio of (1 - 0.3) / 0.3 = 2.3 however often
 # the person erred.
-ANSWER_ERROR_PRIOR = (3.0, 17.0)  # (wrong, right): mean 0.15
+ANSWER_ERROR_PRIOR = (2.8, 17.2)  # (wrong, right): mean 0.14
 REF_ERROR_PRIOR = (2.0, 18.0)  # (false, true): mean 0.1
 ERROR_BOUNDS = (0.04, 0.3)
 ANSWER_PRIOR = (9.0, 1.0)  # (answered, unanswered hovers): mean 0.9

@@ -1,13 +1,17 @@
 """What the robot cannot do, as pure logic over a trial's `TrialCore`: reach everywhere, and
 go on for ever.
 
-Reach. The belief concentrates on unreachable cells when their total mass is at least
-`min_mass` and its likeliest cell is one of them. The robot then says it cannot reach there
-and offers the reachable cell nearest (between centres, in metres) to that cell: it hovers
-there. A yes to the hover accepts the offer and the robot places there; the yes is an
-acceptance, not evidence that the goal is there, so the step's update leaves it out.
-Without an answer the robot asks again; after a no it leaves that goal to the solver's own
-hovers for the rest of the trial.
+Reach. Each cell the arm cannot reach has a nearest reachable cell (between centres, in
+metres). When the belief's likeliest cell is out of reach, each unreachable cell's mass goes
+to its nearest reachable cell; once one reachable cell holds `min_mass` of the belief so,
+the robot is that sure it is the nearest it can get to the goal: it says it cannot reach
+there and offers that cell (it hovers there), naming as the goal the likeliest of the
+cells it is nearest to. (Offering the likeliest cell's own nearest reachable cell follows
+a belief that has not yet settled among neighbouring unreachable cells whose nearest
+reachable cells differ.) A yes to the hover accepts the offer and the robot places there;
+the yes is an acceptance, not evidence that the goal is there, so the step's update leaves
+it out. Without an answer the robot asks again; after a no it leaves that goal to the
+solver's own hovers for the rest of the trial.
 
 The step limit. A trial that has not placed after `max_steps` steps ends: the last step's
 decision is "home" (the robot says so and takes the object home) instead of the solver's.
@@ -31,6 +35,7 @@ from placemate.processes.planner.trial import TrialCore
 from placemate.runtime.grid import Cell, Grid
 
 NOTICE = "I can't reach there; the nearest I can reach is here."
+UNREACHABLE_MIN = 0.7  # the belief mass that makes one reachable cell the nearest to the goal
 
 
 @dataclass(frozen=True)
@@ -53,16 +58,22 @@ class Reach:
         self.valid = np.asarray(valid, dtype=bool)
         self.unreachable = ~self.valid.ravel()
         self.min_mass = min_mass
+        # (n,) each cell's nearest reachable cell, by flat index (a reachable cell's: itself)
+        self.nearest = np.array([grid.index(grid.nearest_valid(self.valid, grid.cell(i)))
+                                 for i in range(grid.n)])
 
     def offer(self, belief: np.ndarray) -> Offer | None:
         """The offer a belief calls for, or None while the belief does not concentrate on
-        cells the arm cannot reach."""
-        if float(belief[self.unreachable].sum()) < self.min_mass * float(belief.sum()):
-            return None
-        goal = self.grid.cell(int(np.argmax(belief)))
-        if self.valid[goal]:
+        cells the arm cannot reach that have one nearest reachable cell."""
+        if self.valid[self.grid.cell(int(np.argmax(belief)))]:
             return None  # the likeliest cell is reachable: the solver goes there itself
-        return Offer(self.grid.nearest_valid(self.valid, goal), goal)
+        out = np.where(self.unreachable, belief, 0.0)
+        mass = np.bincount(self.nearest, weights=out, minlength=self.grid.n)
+        cell = int(np.argmax(mass))
+        if float(mass[cell]) < self.min_mass * float(belief.sum()):
+            return None
+        goal = int(np.argmax(np.where(self.nearest == cell, out, -1.0)))
+        return Offer(self.grid.cell(cell), self.grid.cell(goal))
 
 
 class Limits:

@@ -9,6 +9,16 @@ Under the calibrated profile the trial adapts to the person (`adapt`): its belie
 `JointBelief` over the pointing hypotheses and the goal, started from the person's
 profile, its model carries the person's error rates, and `learned()` is the profile after
 the trial. Under `paper` the thesis's model is kept as it is.
+
+Only an answer to a hover tells a person's pointing offset from where the goal is. A person
+who has let `SILENT_HOVERS` hovers go by without answering any is taken not to answer (a
+replayed recording, a person who only points and speaks): until they do, the trial plans
+as a gesture-only trial does, on a second belief with the profile's estimates taken as
+known (`adapt.trial_belief`, built then from the trial's steps so far); the joint belief
+over the hypotheses goes on beside it for what the trial learns, and is planned on again
+from the person's first answer. (On the joint belief alone such a trial stays below the
+PLACE precondition for ever: every offset explains the pointings, so no cell holds more
+than the prior's spread of them allows.)
 """
 
 from __future__ import annotations
@@ -21,6 +31,8 @@ from placemate.processes.planner.profile import PersonProfile
 from placemate.processes.planner.solver import Decision, Solver, SolverConfig
 from placemate.runtime.grid import XY, Cell
 from placemate.runtime.messages import CONFIGS
+
+SILENT_HOVERS = 4  # hovers left unanswered, none answered: the person is taken not to answer
 
 
 def kinds_of(config: str) -> str:
@@ -38,9 +50,13 @@ class TrialCore:
         self.kinds = kinds_of(config)
         self.profile = PersonProfile.neutral() if profile is None else profile
         self.joint: JointBelief | None = None
+        self.known: JointBelief | None = None  # the profile's offset as known, for the silent
         if adapt and model.config.profile == "calibrated":
             model = person_model(model, self.profile)
             self.joint = trial_belief(model, self.profile, identifiable=self.kinds != "G")
+        self.start: np.ndarray | None = None  # the goal belief a resumed trial started from
+        self.silent = 0  # hovers left unanswered in this trial
+        self.answered = False  # the person answered a hover in this trial
         self.model = model
         self.solver = Solver(model, solver_config, self.kinds, valid)
         self._belief = model.uniform()
@@ -51,9 +67,21 @@ class TrialCore:
         self.done = False
 
     @property
+    def planned(self) -> JointBelief | None:
+        """The joint belief the trial plans on (None: not adapting)."""
+        return self.joint if self.known is None else self.known
+
+    def silent_person(self) -> bool:
+        """The person is taken not to answer: `SILENT_HOVERS` hovers, none answered, in a
+        trial whose configuration uses answers."""
+        return (self.joint is not None and self.kinds != "G" and not self.answered
+                and self.silent >= SILENT_HOVERS)
+
+    @property
     def belief(self) -> np.ndarray:
         """The goal belief (the marginal of the joint one when adapting)."""
-        return self._belief if self.joint is None else self.joint.marginal
+        joint = self.planned
+        return self._belief if joint is None else joint.marginal
 
     @belief.setter
     def belief(self, b: np.ndarray) -> None:
@@ -63,6 +91,16 @@ class TrialCore:
             self._belief = b
         else:
             self.joint.reset(b)
+            self.start, self.known = b, None
+
+    def _replayed(self) -> JointBelief:
+        """The belief with the profile's estimates as known after the trial's steps so far."""
+        known = trial_belief(self.model, self.profile, identifiable=False)
+        if self.start is not None:
+            known.reset(self.start)
+        for e in self.trace:
+            known.update(self.usable(e.obs), e.hovered, e.held_xy)
+        return known
 
     def learned(self) -> PersonProfile:
         """The person's profile after this trial's evidence (the profile itself when not
@@ -88,11 +126,13 @@ class TrialCore:
 
     def preview(self, obs: Observation) -> np.ndarray:
         """The belief the step's observation so far would give, without committing it."""
-        if self.joint is not None:
-            out: np.ndarray = self.joint.posterior(self.usable(obs), self.hovered,
-                                                   self.held_xy).sum(axis=0)
+        usable = self.usable(obs)
+        answers = usable.answer is not None and self.hovered is not None
+        joint = self.joint if answers else self.planned  # as `step` will plan
+        if joint is not None:
+            out: np.ndarray = joint.posterior(usable, self.hovered, self.held_xy).sum(axis=0)
             return out
-        return self.model.update(self._belief, self.usable(obs), self.hovered, self.held_xy)
+        return self.model.update(self._belief, usable, self.hovered, self.held_xy)
 
     def arm_at(self, xy: XY | None) -> None:
         """Where the arm really holds the object (None: not over the table). After a hover
@@ -106,11 +146,20 @@ class TrialCore:
         if self.done:
             raise RuntimeError("the trial is over: the object was placed")
         self.trace.append(Evidence(obs, self.hovered, self.held_xy))
+        usable = self.usable(obs)
+        if self.hovered is not None:
+            self.answered = self.answered or usable.answer is not None
+            self.silent += usable.answer is None
         if self.joint is not None:
-            self.joint.update(self.usable(obs), self.hovered, self.held_xy)
+            self.joint.update(usable, self.hovered, self.held_xy)
+            if not self.silent_person():
+                self.known = None
+            elif self.known is None:
+                self.known = self._replayed()
+            else:
+                self.known.update(usable, self.hovered, self.held_xy)
         else:
-            self._belief = self.model.update(self._belief, self.usable(obs), self.hovered,
-                                             self.held_xy)
+            self._belief = self.model.update(self._belief, usable, self.hovered, self.held_xy)
         decision = self.solver.decide(self.belief, self.held_xy)
         self.last_action = decision
         if decision.cell is not None:

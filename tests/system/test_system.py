@@ -166,9 +166,7 @@ def test_tracking_and_speech_replay_recordings(system: System, tmp_path: Path) -
         sets = ("processes.tracking.driver=file", f"processes.tracking.path={json.dumps(str(mcap))}",
                 "processes.tracking.loop=true",
                 "processes.speech.driver=text", f"processes.speech.path={json.dumps(str(transcript))}",
-                "processes.speech.loop=true",
-                # a person who never answers: without a yes the planner cannot learn their offset
-                "processes.planner.adapt=false")
+                "processes.speech.loop=true")
         deploy2 = bring_up(again, *sets)
         assert deploy2.processes["tracking"].driver == "file"
         assert deploy2.processes["speech"].driver == "text"

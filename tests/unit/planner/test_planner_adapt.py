@@ -25,7 +25,7 @@ from placemate.processes.planner.profile import (
     hypothesis_arrays,
 )
 from placemate.processes.planner.solver import SolverConfig
-from placemate.processes.planner.trial import TrialCore
+from placemate.processes.planner.trial import SILENT_HOVERS, TrialCore
 from placemate.runtime.grid import Grid
 from placemate.runtime.messages import Ref
 
@@ -97,8 +97,8 @@ def test_learn_keeps_the_offset_and_counts_a_misheard_answer() -> None:
     right = after.answer_errors[1] - before.answer_errors[1]
     assert wrong == pytest.approx(1.0, abs=0.05) and right == pytest.approx(24.0, abs=0.05)
     assert after.answers == (before.answers[0] + 25, before.answers[1])
-    # One wrong in 25 on top of the prior's 3 in 20.
-    assert after.answer_error == pytest.approx(4.0 / 45.0, abs=0.002)
+    # One wrong in 25 on top of the prior's 2.8 in 20.
+    assert after.answer_error == pytest.approx(3.8 / 45.0, abs=0.002)
 
 
 def test_trials_with_goals_all_over_their_cells_tell_the_persons_offset() -> None:
@@ -200,3 +200,38 @@ def test_a_profile_with_impossible_hypotheses_still_learns() -> None:
     after = learn(p, person_model(MODEL, p), [Evidence(Observation(pointing=xy, answer=True),
                                                        (3, 3), xy)])
     assert np.all(np.isfinite(after.weights)) and after.weights.sum() == pytest.approx(1.0)
+
+
+def test_a_person_who_never_answers_is_planned_for_as_in_a_gesture_only_trial() -> None:
+    """A replayed person points at one cell and never answers: on the joint belief alone no
+    cell could reach the PLACE precondition (every offset explains the pointings); after
+    SILENT_HOVERS unanswered hovers the trial plans with the profile's offset as known, and
+    places there."""
+    goal = (4, 7)
+    core = TrialCore(MODEL, SolverConfig(horizon=2, width=8, seed=0), "GYR")
+    rng = np.random.default_rng(0)
+    joint_max = []
+    for _ in range(60):
+        xy = GRID.center(goal) + 0.05 * rng.standard_normal(2)
+        decision = core.step(Observation(pointing=(float(xy[0]), float(xy[1]))))
+        assert core.joint is not None
+        joint_max.append(float(core.joint.marginal.max()))
+        if decision.kind == "place":
+            break
+    assert (decision.kind, decision.cell) == ("place", goal)
+    assert core.silent >= SILENT_HOVERS and not core.answered and core.planned is core.known
+    assert max(joint_max) < 0.95  # the joint belief alone would have kept asking
+
+
+def test_an_answer_plans_on_the_joint_belief_again() -> None:
+    core = TrialCore(MODEL, SolverConfig(horizon=1, width=4, seed=0), "GY")
+    point = Observation(pointing=GRID.center((4, 7)))
+    while core.silent < SILENT_HOVERS:
+        if core.step(point).kind == "place":
+            break
+    assert core.silent >= SILENT_HOVERS and core.planned is core.known
+    hovered = core.hovered
+    assert hovered is not None
+    core.step(dataclasses.replace(point, answer=hovered == (4, 7)))
+    assert core.answered and core.known is None and core.planned is core.joint
+    assert core.belief is core.joint.marginal  # type: ignore[union-attr]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from placemate.processes.planner.arm_link import ArmLink
-from placemate.processes.planner.reach import NOTICE, Offer, Reach
+from placemate.processes.planner.reach import NOTICE, UNREACHABLE_MIN, Offer, Reach
 from placemate.processes.planner.session import End, TrialSession, action_message
 from placemate.runtime.messages import Action, Header, decode, encode
 from tests.unit.planner.test_planner_session import GRID, LEFT_HALF, START, Clocks, finish, setup
@@ -23,7 +23,7 @@ NEAREST = (3, 7)
 
 
 def begin(clocks: Clocks, max_steps: int = 150) -> tuple[TrialSession, ArmLink]:
-    s = dataclasses.replace(setup(clocks), max_steps=max_steps, reach=Reach(GRID, LEFT_HALF, 0.9))
+    s = dataclasses.replace(setup(clocks), max_steps=max_steps, reach=Reach(GRID, LEFT_HALF, UNREACHABLE_MIN))
     link = ArmLink(clocks.monotonic, 1000, timeout=30.0)
     t = TrialSession.begin(s, START, link, None)
     assert finish(t, link, HOME_EE) is None
@@ -141,3 +141,17 @@ def test_a_place_at_the_last_step_is_not_cut_short() -> None:
     t.core.belief = b
     step = t.step()
     assert step.decision.kind == "place" and step.decision.cell == (3, 5)
+
+
+def test_the_offer_adds_up_the_unreachable_cells_that_share_a_nearest_reachable_cell() -> None:
+    """A belief not yet settled between two unreachable neighbours: offered when both have
+    the same nearest reachable cell, not while they have different ones."""
+    reach = Reach(GRID, LEFT_HALF, UNREACHABLE_MIN)
+    b = np.full(GRID.n, 0.01 / GRID.n)
+    b[GRID.index((3, 12))] += 0.5
+    b[GRID.index((3, 13))] += 0.49  # the same row: both nearest to (3, 7)
+    assert reach.offer(b) == Offer(NEAREST, GOAL)
+    b = np.full(GRID.n, 0.01 / GRID.n)
+    b[GRID.index((3, 12))] += 0.5
+    b[GRID.index((4, 12))] += 0.49  # the next row: nearest to (4, 7)
+    assert reach.offer(b) is None
