@@ -2,7 +2,7 @@
 # Debian packages the tests use: speech synthesis and audio tools, PortAudio and a sound
 # server for the microphone driver's tests, and a headless browser.
 set -euo pipefail
-packages=(espeak-ng sox chromium libportaudio2 pulseaudio libasound2-plugins alsa-utils)
+packages=(espeak-ng sox chromium libportaudio2 pulseaudio pulseaudio-utils libasound2-plugins alsa-utils)
 missing=()
 for p in "${packages[@]}"; do
   dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")

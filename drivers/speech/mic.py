@@ -3,7 +3,8 @@
 The device is chosen by name (a case-insensitive part of it) or index; a missing one is an
 error that lists the input devices there are. Audio is captured at the device's rate,
 converted to 16 kHz, split into utterances by voice activity and recognised as it comes
-(the same `Stream` as the `wav` driver). Each utterance carries its wall-clock span, so the
+(the same `Stream` as the `wav` driver). Each utterance carries the wall-clock span of its
+speech (`CaptureClock`: when the sound reached the microphone, not when it was read), so the
 speech process drops what was heard while the robot itself spoke (the own-voice guard).
 When the device fails (unplugged, the sound server gone) the driver closes it, says so,
 and opens it again every `retry` seconds until it is back.
@@ -13,18 +14,19 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from placemate.drivers.speech import Heard, MicSpeechConfig, SceneInfo, make_recognizer
+from placemate.drivers.speech import Heard, MicSpeechConfig, SceneInfo
+from placemate.drivers.speech.listening import Listening
 from placemate.drivers.speech.recognizer import RATE, Hearing
 
 BLOCK_S = 0.03  # audio read per call
+CLOCK_SLEW = 0.001  # s per s of audio the capture clock may move later (the device's clock drifts)
 
 
 def _sounddevice() -> Any:
@@ -86,34 +88,46 @@ class Resampler:
         return out.astype(np.int16)
 
 
-class MicSpeech:
+class CaptureClock:
+    """The wall-clock time (UNIX s) of a capture's first sample. A stream's first read can
+    return a second or more after it opened (a sound server fills its buffer first), so the
+    time it opened is not it. Each read says its newest sample reached the device no later
+    than `latency` before the read returned, less what is still waiting to be read; the
+    earliest such estimate is the one least delayed by scheduling. It may move later by
+    `CLOCK_SLEW` (the device's clock drifts against the system's), and at once when audio
+    was lost (an overflow)."""
+
+    def __init__(self, rate: int, latency: float) -> None:
+        self.rate = rate
+        self.latency = latency
+        self.samples = 0  # read so far, at the device's rate
+        self.first: float | None = None
+
+    def read(self, samples: int, waiting: int, overflowed: bool, now: float) -> None:
+        self.samples += samples
+        estimate = now - self.latency - (self.samples + waiting) / self.rate
+        if self.first is None or overflowed:
+            self.first = estimate
+        else:
+            self.first = min(self.first + CLOCK_SLEW * samples / self.rate, estimate)
+
+    def wall(self, seconds: float) -> float:
+        """The wall-clock time of the audio `seconds` into the capture."""
+        assert self.first is not None, "no audio read yet"
+        return self.first + seconds
+
+
+class MicSpeech(Listening):
+    config: MicSpeechConfig
+    thread_name = "speech-mic"
+
     def __init__(self, config: MicSpeechConfig, scene: SceneInfo, cache_dir: Path | None,
                  log: logging.Logger) -> None:
-        self.config = config
-        self.log = log
         self.sd = _sounddevice()
         self.device = find_device(self.sd, config.device)
-        self.synonyms = dict(scene.synonyms)
-        self.cache_dir = cache_dir
-        self.objects = tuple(scene.objects)
-        self.recognizer = make_recognizer(config, self.objects, self.synonyms, cache_dir)
-        self._lock = threading.Lock()
-        self._new_objects: tuple[str, ...] | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        super().__init__(config, scene, cache_dir, log)
         self.opened = 0  # times the device was opened (1 + recoveries)
         self.frames = 0  # 16 kHz samples heard
-
-    def set_objects(self, objects: Sequence[str]) -> None:
-        """A new scene: the vocabulary is rebuilt between utterances."""
-        if tuple(objects) != self.objects:
-            with self._lock:
-                self._new_objects = tuple(objects)
-
-    def start(self, on_heard: Callable[[Heard], None]) -> None:
-        self._thread = threading.Thread(target=self._run, args=(on_heard,), name="speech-mic",
-                                        daemon=True)
-        self._thread.start()
 
     def _run(self, on_heard: Callable[[Heard], None]) -> None:
         while not self._stop.is_set():
@@ -146,12 +160,14 @@ class MicSpeech:
             self.opened += 1
             self.log.info("microphone %r open at %d Hz%s", info["name"], rate,
                           " (converted to 16 kHz)" if rate != RATE else "")
-            wall0 = time.time()
+            clock = CaptureClock(rate, float(stream.latency))
             speech = self.recognizer.stream()
+            begun = 0.0  # s into the capture where `speech` (a fresh stream counts from 0) began
             n = speech.frame_samples
             buf = np.zeros(0, dtype=np.int16)
             while not self._stop.is_set():
                 data, overflowed = stream.read(block)
+                clock.read(len(data), stream.read_available, overflowed, time.time())
                 if overflowed:
                     self.log.warning("microphone overflow: audio was lost")
                 buf = np.concatenate([buf, resample(data[:, 0])])
@@ -160,29 +176,17 @@ class MicSpeech:
                     self.frames += n
                     h = speech.push(frame.astype("<i2").tobytes())
                     if h is not None:
-                        on_heard(_heard(h, wall0))
-                if not speech.in_utterance:
-                    speech = self._refreshed(speech)
-
-    def _refreshed(self, speech: Any) -> Any:
-        with self._lock:
-            new, self._new_objects = self._new_objects, None
-        if new is None:
-            return speech
-        self.objects = new
-        self.recognizer = make_recognizer(self.config, new, self.synonyms, self.cache_dir)
-        self.log.info("vocabulary rebuilt for objects %s", ", ".join(new))
-        fresh = self.recognizer.stream()
-        fresh.seconds = speech.seconds  # keep the clock of this capture
-        fresh.speech_end = speech.seconds
-        return fresh
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+                        on_heard(_heard(h, speech.endpointer.speech_start, begun, clock))
+                if not speech.in_utterance and self.rebuilt():
+                    begun += speech.seconds
+                    speech = self.recognizer.stream()
 
 
-def _heard(h: Hearing, wall0: float) -> Heard:
-    return Heard(h.text, h.confidence, wall0 + h.start, wall0 + max(h.start, h.end),
-                 time.monotonic(), h.rejected, h.answer_ok, h.check)
+def _heard(h: Hearing, speech_start: float, begun: float, clock: CaptureClock) -> Heard:
+    """The span is the speech's, from the endpointer: the decoder's audio reaches up to a
+    second further back (its pre-roll), which must not make an answer given right after the
+    robot spoke look like the robot's own voice."""
+    start = begun + min(max(h.start, speech_start), h.end)
+    end = begun + max(h.start, h.end)
+    return Heard(h.text, h.confidence, clock.wall(start), clock.wall(end), time.monotonic(),
+                 h.rejected, h.answer_ok, h.check)

@@ -1,15 +1,19 @@
 """The robot's voice: espeak-ng speaks each question, to the sound device or to WAV files.
 
-`device` plays through sox's `play` on the default sound device; where there is none
-(no /dev/snd, or playing fails) it says so once and writes files instead. `files` writes
-one WAV per question into the run folder. Speaking runs on the voice's own thread and
-never blocks the process; `speaking` reports the intervals (UNIX seconds) the robot spoke
-in, so that the process can drop its own voice if a microphone picked it up.
+`device` plays through sox's `play` on the default sound device (ALSA's, which is the
+PulseAudio server's when one runs); where there is none (no /dev/snd and no PulseAudio
+server, or playing fails) it says so once and writes files instead. `files` writes one WAV
+per question into the run folder. Speaking runs on the voice's own thread and never blocks
+the process; `speaking` reports the intervals (UNIX seconds) the robot spoke in, so that
+the process can drop its own voice if a microphone picked it up. An interval runs from
+starting `play` until `play` has finished (it drains the device's buffer first), so the
+device's output latency is inside it.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import re
 import subprocess
@@ -51,9 +55,15 @@ class Voice:
 
     @staticmethod
     def _has_device() -> bool:
+        """A sound card, or a PulseAudio server (named by PULSE_SERVER or at its usual socket),
+        and sox's `play`."""
         import shutil
 
-        return Path("/dev/snd").is_dir() and any(Path("/dev/snd").iterdir()) and bool(shutil.which("play"))
+        card = Path("/dev/snd").is_dir() and any(Path("/dev/snd").iterdir())
+        runtime = os.environ.get("XDG_RUNTIME_DIR")
+        pulse = bool(os.environ.get("PULSE_SERVER")) or (
+            runtime is not None and (Path(runtime) / "pulse" / "native").exists())
+        return (card or pulse) and bool(shutil.which("play"))
 
     def say(self, text: str, tag: str) -> None:
         """Speak `text` (soon, on the voice's thread); `tag` names its file."""
@@ -74,7 +84,7 @@ class Voice:
             text, tag = item
             try:
                 self._speak(text, tag)
-            except (OSError, subprocess.CalledProcessError) as e:
+            except (OSError, subprocess.SubprocessError) as e:  # also a `play` that hung
                 self.log.warning("could not speak %r: %s", text, e)
 
     def _speak(self, text: str, tag: str) -> None:
@@ -85,10 +95,15 @@ class Voice:
         seconds = _duration(wav)
         start = time.time()
         if self.mode == "device":
+            interval = (start, start + seconds)
             with self._lock:
-                self.intervals.append((start, start + seconds))
+                self.intervals.append(interval)
             played = subprocess.run(["play", "-q", "-t", "wav", "-"], input=wav,
                                     capture_output=True, timeout=30 + seconds)
+            with self._lock:  # the sound lasted until `play` drained the device
+                self.intervals.remove(interval)
+                if played.returncode == 0:
+                    self.intervals.append((start, max(start + seconds, time.time())))
             if played.returncode == 0:
                 self.spoken += 1
                 return

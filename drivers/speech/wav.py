@@ -8,14 +8,14 @@ activity, and every utterance goes out as soon as its end is detected.
 from __future__ import annotations
 
 import logging
-import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from placemate.drivers.speech import Heard, SceneInfo, WavSpeechConfig, make_recognizer
+from placemate.drivers.speech import Heard, SceneInfo, WavSpeechConfig
+from placemate.drivers.speech.listening import Listening
 from placemate.drivers.speech.recognizer import RATE, Hearing, read_wav
 
 
@@ -31,44 +31,19 @@ def audio_files(path: str | Path) -> list[Path]:
     return [p]
 
 
-class WavSpeech:
+class WavSpeech(Listening):
+    config: WavSpeechConfig
+    thread_name = "speech-wav"
+
     def __init__(self, config: WavSpeechConfig, scene: SceneInfo, cache_dir: Path | None,
                  log: logging.Logger) -> None:
-        self.config = config
-        self.log = log
         self.files = audio_files(config.path)
-        self.cache_dir = cache_dir
-        self.synonyms = dict(scene.synonyms)
-        self.objects = tuple(scene.objects)
-        self.recognizer = make_recognizer(config, self.objects, self.synonyms, cache_dir)
-        self._lock = threading.Lock()
-        self._new_objects: tuple[str, ...] | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def set_objects(self, objects: Sequence[str]) -> None:
-        """A new scene: the vocabulary is rebuilt before the next file."""
-        if tuple(objects) != self.objects:
-            with self._lock:
-                self._new_objects = tuple(objects)
-
-    def start(self, on_heard: Callable[[Heard], None]) -> None:
-        self._thread = threading.Thread(target=self._run, args=(on_heard,), name="speech-wav",
-                                        daemon=True)
-        self._thread.start()
-
-    def _refresh(self) -> None:
-        with self._lock:
-            new, self._new_objects = self._new_objects, None
-        if new is not None:
-            self.objects = new
-            self.recognizer = make_recognizer(self.config, new, self.synonyms, self.cache_dir)
-            self.log.info("vocabulary rebuilt for objects %s", ", ".join(new))
+        super().__init__(config, scene, cache_dir, log)
 
     def _run(self, on_heard: Callable[[Heard], None]) -> None:
         while not self._stop.is_set():
             for f in self.files:
-                self._refresh()
+                self.rebuilt()
                 try:
                     samples = read_wav(f)
                 except ValueError as e:
@@ -101,11 +76,6 @@ class WavSpeech:
             h = stream.close(b"")
             if h is not None:
                 on_heard(_heard(h, wall0))
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
 
 
 def _heard(h: Hearing, wall0: float) -> Heard:

@@ -19,6 +19,7 @@ import pytest
 
 from placemate.runtime.messages import Expression
 from tests.support.harness import System
+from tests.support.pulse import PulseDaemon
 
 pytest.importorskip("sounddevice", reason="needs the mic extra: pip install 'placemate[mic]'")
 pytestmark = [
@@ -47,51 +48,29 @@ with open(sys.argv[1], "wb", buffering=0) as f:
 """
 
 
-class Pulse:
-    """A PulseAudio daemon of this test only (its own socket, fifo and process group) and
-    the writer feeding its pipe source."""
+class Pulse(PulseDaemon):
+    """A PulseAudio daemon of this test only with a pipe source, and the writer feeding it."""
 
     def __init__(self, folder: Path) -> None:
-        self.folder = folder
-        folder.mkdir(exist_ok=True)
-        self.socket = folder / "native"
         self.fifo = folder / "capture.fifo"
-        self.config = folder / "default.pa"
-        self.config.write_text(
-            f"load-module module-native-protocol-unix socket={self.socket} auth-anonymous=1\n"
-            f"load-module module-pipe-source source_name=placemate_pipe file={self.fifo} "
-            "rate=16000 channels=1 format=s16le\n"
-            "set-default-source placemate_pipe\n"
-        )
-        self.daemon: subprocess.Popen[bytes] | None = None
+        super().__init__(folder, f"load-module module-pipe-source source_name=placemate_pipe "
+                                 f"file={self.fifo} rate=16000 channels=1 format=s16le\n"
+                                 "set-default-source placemate_pipe\n")
         self.writer: subprocess.Popen[bytes] | None = None
 
     def start(self) -> None:
         self.fifo.unlink(missing_ok=True)  # the module makes its own fifo
-        env = {**os.environ, "HOME": str(self.folder), "XDG_RUNTIME_DIR": str(self.folder)}
-        self.daemon = subprocess.Popen(
-            ["pulseaudio", "-n", "-F", str(self.config), "--daemonize=no", "--exit-idle-time=-1",
-             "--use-pid-file=no", "--disable-shm=yes", "--log-target=stderr", "-v"],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
-        )
-        assert self.daemon.stderr is not None
-        for line in self.daemon.stderr:  # wait for the daemon to say it is ready
-            if b"Daemon startup complete" in line:
-                break
-        else:
-            raise RuntimeError("pulseaudio exited before it was ready")
+        super().start()
         self.writer = subprocess.Popen(
             [sys.executable, "-c", WRITER, str(self.fifo), str(AUDIO / "tflm_yes_1000ms.wav")],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
         )
 
     def stop(self) -> None:
-        for p in (self.writer, self.daemon):
-            if p is not None and p.poll() is None:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=10)
-        if self.daemon is not None and self.daemon.stderr is not None:
-            self.daemon.stderr.close()
+        if self.writer is not None and self.writer.poll() is None:
+            os.killpg(self.writer.pid, signal.SIGKILL)
+            self.writer.wait(timeout=10)
+        super().stop()
 
 
 @pytest.fixture
