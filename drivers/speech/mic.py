@@ -95,17 +95,20 @@ class CaptureClock:
     than `latency` before the read returned, less what is still waiting to be read; the
     earliest such estimate is the one least delayed by scheduling. It may move later by
     `CLOCK_SLEW` (the device's clock drifts against the system's), and at once when audio
-    was lost (an overflow)."""
+    was lost (an overflow). It is never before the stream was opened (less its latency):
+    a device that delivers faster than real time (a file) would otherwise date its audio
+    ever earlier, and later utterances before earlier ones."""
 
-    def __init__(self, rate: int, latency: float) -> None:
+    def __init__(self, rate: int, latency: float, opened: float) -> None:
         self.rate = rate
         self.latency = latency
+        self.earliest = opened - latency
         self.samples = 0  # read so far, at the device's rate
         self.first: float | None = None
 
     def read(self, samples: int, waiting: int, overflowed: bool, now: float) -> None:
         self.samples += samples
-        estimate = now - self.latency - (self.samples + waiting) / self.rate
+        estimate = max(self.earliest, now - self.latency - (self.samples + waiting) / self.rate)
         if self.first is None or overflowed:
             self.first = estimate
         else:
@@ -155,12 +158,13 @@ class MicSpeech(Listening):
         rate = self.config.rate or int(info["default_samplerate"])
         block = max(1, int(rate * BLOCK_S))
         resample = Resampler(rate)
+        opened = time.time()
         with self.sd.InputStream(device=self.device, channels=1, samplerate=rate, dtype="int16",
                                  blocksize=block) as stream:
             self.opened += 1
             self.log.info("microphone %r open at %d Hz%s", info["name"], rate,
                           " (converted to 16 kHz)" if rate != RATE else "")
-            clock = CaptureClock(rate, float(stream.latency))
+            clock = CaptureClock(rate, float(stream.latency), opened)
             speech = self.recognizer.stream()
             begun = 0.0  # s into the capture where `speech` (a fresh stream counts from 0) began
             n = speech.frame_samples

@@ -19,7 +19,7 @@ import math
 import os
 import wave
 from collections import deque
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -269,9 +269,16 @@ class Stream:
     first and last sounds) until the end is detected. The pre-roll reaches back past the
     previous utterance's end (into the silence the endpointer waited for), never into its
     speech: an utterance that starts right after another must not lose its first word.
+
+    A recogniser that transcribes whole utterances is also told when the speech paused
+    (`pause`: `PAUSE_FRAMES` frames without speech, by a VAD that decides as the
+    endpointer's own) and when it went on (`resume`). The endpointer closes an utterance
+    only after a whole window of such frames, so a transcriber can decode the utterance up
+    to its pause while the endpointer waits, and throw that away if the speech goes on.
     """
 
     PREROLL = 1.0
+    PAUSE_FRAMES = 5  # of the 10 frames (0.3 s) of silence after which the endpointer closes
 
     def __init__(self, recognizer: Recognizer) -> None:
         c = recognizer.config
@@ -282,6 +289,13 @@ class Stream:
         self.frame_samples = self.endpointer.frame_bytes // 2
         frames = int((c.vad_window + self.PREROLL) / self.endpointer.frame_length) + 1
         self.history: deque[tuple[float, bytes]] = deque(maxlen=frames)  # (start s, frame)
+        self._pause: Callable[[], None] | None = getattr(recognizer, "pause", None)
+        self._resume: Callable[[], None] | None = getattr(recognizer, "resume", None)
+        # The endpointer does not tell its VAD's decisions: a second VAD, fed the same
+        # frames from the same start, makes the same ones.
+        self.vad = (pocketsphinx.Vad(c.vad_mode, RATE, self.endpointer.frame_length)
+                    if self._pause is not None else None)
+        self.silent = 0  # frames without speech in a row
         self.in_utterance = False
         self.start = 0.0
         self.speech_end = 0.0  # where the previous utterance's speech ended
@@ -292,6 +306,8 @@ class Stream:
         self.history.append((self.seconds, frame))
         self.seconds += len(frame) / (2 * RATE)
         speech = self.endpointer.process(frame)
+        if self.vad is not None:
+            self.silent = 0 if self.vad.is_speech(frame) else self.silent + 1
         rec = self.recognizer
         if not self.in_utterance:
             if speech is None:
@@ -302,6 +318,10 @@ class Stream:
             rec.feed(b"".join(f for t, f in self.history if t >= self.start - 1e-6))
         else:
             rec.feed(frame)
+            if self.silent == self.PAUSE_FRAMES and self._pause is not None:
+                self._pause()
+            elif self.silent == 0 and self._resume is not None:
+                self._resume()
         if not self.endpointer.in_speech:
             return self._finish(self.endpointer.speech_end)
         return None

@@ -31,8 +31,9 @@ from typing import Any
 
 import numpy as np
 
+from placemate.drivers.speech.grammar import Rescorer
 from placemate.drivers.speech.recognizer import RATE, Hearing, RecognizerConfig
-from placemate.drivers.speech.transcriber import Transcribing, plain
+from placemate.drivers.speech.transcriber import Transcribing, may_hold_answer, plain
 
 # Placing sentences in the style the person speaks: Whisper takes it as earlier context. The
 # bare "Left." first makes a lone direction word likelier (measured: docs/speech.md).
@@ -55,6 +56,11 @@ class WhisperConfig:
     max_no_speech: float = 0.6
     min_answer_logprob: float = -0.9  # a yes/no is accepted only above this
     answer_check: bool = True  # decode an utterance that may hold an answer with pocketsphinx too
+    # pocketsphinx's sentence replaces a text with words the parser does not know when Whisper
+    # scores it at most this much lower (average token log-probability; 0: never); an answer
+    # in it counts only within the narrower answer margin
+    rescore_margin: float = 1.5
+    rescore_answer_margin: float = 1.0
     threads: int = 2
     endpointer: RecognizerConfig = RecognizerConfig()
 
@@ -99,6 +105,8 @@ def _unrepeated(text: str, cut: bool) -> str:
 class WhisperRecognizer(Transcribing):
     """Whisper tiny.en behind the same begin/feed/finish/stream calls as `Recognizer`."""
 
+    speculative = True  # decoded from the speech's pause on, while the endpointer waits
+
     def __init__(self, objects: Sequence[str], synonyms: Mapping[str, str] | None,
                  config: WhisperConfig, cache_dir: Path | None = None) -> None:
         super().__init__(objects, synonyms, config.endpointer, config.answer_check, cache_dir)
@@ -111,12 +119,16 @@ class WhisperRecognizer(Transcribing):
         text = " " + PROMPT.format(a=names[0], b=names[-1], names=", the ".join(names))
         self.prompt = self.model.get_prompt(self.tokenizer, self.tokenizer.encode(text),
                                             without_timestamps=True)
+        # pocketsphinx's sentence, rescored by Whisper, for a text the parser cannot read whole
+        self.rescorer = (Rescorer(self.model, self.tokenizer, objects, synonyms, config.rescore_margin,
+                                  config.rescore_answer_margin)
+                         if config.answer_check and config.rescore_margin > 0 else None)
 
     def finish(self, start: float = 0.0, end: float = 0.0) -> Hearing | None:
         x = self.take_audio()
         if x is None:
             return None
-        text, logprob, no_speech = self.transcribe(x)
+        text, logprob, no_speech = self.transcribed(x)
         if not text:
             return None
         confidence = math.exp(logprob)
@@ -126,7 +138,15 @@ class WhisperRecognizer(Transcribing):
             rejected = f"no speech (probability {no_speech:.2f} > {w.max_no_speech})"
         elif logprob < w.min_logprob:
             rejected = f"unsure (log-probability {logprob:.2f} < {w.min_logprob})"
-        check = None if rejected else self.answer_check(text, start, end)
+        if (self.rescorer is not None and no_speech <= w.max_no_speech
+                and (rejected or not self.rescorer.whole(text))):
+            heard = self.placing_sentence(start, end)
+            chosen = self.rescorer.choose(x, text, heard)
+            if chosen is not None:  # pocketsphinx's sentence, which Whisper finds about as likely
+                return Hearing(chosen, confidence, start, end, check=heard)
+            check = None if rejected or not may_hold_answer(text) else heard
+        else:
+            check = None if rejected else self.answer_check(text, start, end)
         return Hearing(text, confidence, start, end, rejected,
                        answer_ok=logprob >= w.min_answer_logprob, check=check)
 

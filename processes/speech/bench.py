@@ -16,12 +16,17 @@ does). Per recogniser:
 - unrelated: how often speech outside the vocabulary (or noise) gives an answer or a
   reference;
 - latency: from the utterance's last audio frame to its expression parsed and encoded;
-  speech end to expression adds the endpointer's wait for silence (synthesised set, whose
-  speech ends 0.3 s before the clip). Wall-clock figures move with whatever else the
-  machine runs; the process's CPU time over the same span (every thread) and the
-  endpointer's wait (audio time) do not, so they are printed too.
+  speech end to expression adds the endpointer's wait for silence (synthesised set: the
+  speech ends at its last sound louder than 2% of its peak, which espeak-ng follows with
+  0.2-0.5 s of silence of its own, then the set's 0.3 s of noise). From the speech's end
+  on (real clips: throughout) the frames come at the pace of real time, as from a
+  microphone, so that a recogniser that decodes while the endpointer waits (Whisper) has
+  that time. Wall-clock figures move with whatever else the machine runs; the process's
+  CPU time over the same span (every thread) and the endpointer's wait (audio time) do
+  not, so they are printed too.
 The recognisers are loaded once each, before measuring; the targets are checked for the
-default (the `wav` driver's), the others are its baselines in the same run.
+default (the `wav` driver's), the others are its baselines in the same run, and so is
+Whisper decoding each utterance only once it has ended (`whisper-at-end`).
 """
 
 from __future__ import annotations
@@ -41,7 +46,8 @@ SYNONYMS = {"box": "robot"}
 SENTENCES = 120
 UNRELATED = 10
 REAL_AUDIO = Path(__file__).resolve().parents[2] / "tests" / "data" / "audio"
-SYNTH_PAD_S = 0.3  # synth pads this much noise after the speech
+SYNTH_PAD_S = 0.3  # synth pads this much noise before and after the speech
+SPEECH_END_LEVEL = 0.02  # of the clean speech's peak: below this after its end
 TARGETS = {"real_commands": 0.90, "real_unrelated": 1 / 40, "synth_accuracy": 0.90,
            "synth_yes_no": 0.97, "p50_ms": 250.0, "p99_ms": 600.0}
 
@@ -51,7 +57,7 @@ class Clip:
     name: str
     audio: np.ndarray
     expected: Expression  # no answer and no reference: must give nothing
-    speech_end: float | None  # s from the clip's start, when known
+    speech_end: float | None  # s from the clip's start to the last sound, when known
 
 
 def real_clips(part: str, objects: tuple[str, ...] = OBJECTS) -> list[Clip]:
@@ -72,11 +78,19 @@ def real_clips(part: str, objects: tuple[str, ...] = OBJECTS) -> list[Clip]:
 
 
 def synth_clips(part: str) -> list[Clip]:
-    from placemate.drivers.speech.synth import evaluation_set
+    from placemate.drivers.speech.synth import evaluation_set, speak
 
     return [Clip(f"{s.voice}/{s.speed}/{s.snr_db:.0f}dB: {s.text}", s.audio, s.expected,
-                 len(s.audio) / 16000.0 - SYNTH_PAD_S)
+                 SYNTH_PAD_S + _last_sound(speak(s.text, s.voice, s.speed)))
             for s in evaluation_set(part, SENTENCES, OBJECTS, UNRELATED)]
+
+
+def _last_sound(speech: np.ndarray) -> float:
+    """Seconds from the start of clean speech to its last sample louder than
+    `SPEECH_END_LEVEL` of its peak (the synthesiser's own trailing silence is not speech)."""
+    level = np.abs(speech.astype(np.float64))
+    loud = np.nonzero(level > SPEECH_END_LEVEL * level.max())[0]
+    return float(loud[-1] + 1) / 16000.0 if len(loud) else 0.0
 
 
 def _pct(xs: list[float], q: float) -> float:
@@ -102,8 +116,14 @@ def evaluate(clips: list[Clip], recognizer: Any) -> dict[str, Any]:
         affirm: bool | None = None
         refs: set[Any] = set()
         heard: list[str] = []
+        paced_after = c.speech_end if c.speech_end is not None else 0.0
+        origin: float | None = None  # wall-clock time of the clip's start, once paced
         for i in range(0, len(pcm), n):
             frame = pcm[i : i + n].tobytes()
+            if origin is None and (i + n) / 16000.0 > paced_after:
+                origin = time.perf_counter() - i / 16000.0
+            if origin is not None:  # the frame is all there at its last sample's time
+                time.sleep(max(0.0, origin + min(len(pcm), i + n) / 16000.0 - time.perf_counter()))
             t0, c0 = time.perf_counter(), time.process_time()
             h = stream.push(frame) if len(frame) == 2 * n else None
             if h is None and i + n >= len(pcm):
@@ -119,7 +139,8 @@ def evaluate(clips: list[Clip], recognizer: Any) -> dict[str, Any]:
                 heard[-1] += " (unsure answer)"
                 continue
             encode(expr, Header(time.time(), "speech", 0))
-            done = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            done = t1 - t0
             cpu.append(time.process_time() - c0)
             affirm = expr.affirm if expr.affirm is not None else affirm
             refs.update(expr.refs)
@@ -127,7 +148,9 @@ def evaluate(clips: list[Clip], recognizer: Any) -> dict[str, Any]:
             if c.speech_end is not None:
                 heard_at = min(len(pcm), i + n) / 16000.0
                 waits.append(max(0.0, heard_at - c.speech_end))
-                speech_to_expr.append(waits[-1] + done)
+                # (an utterance closed before the clip's speech ended, the first of two:
+                # the decode alone)
+                speech_to_expr.append(done if origin is None else t1 - origin - c.speech_end)
         e = c.expected
         false_yes += affirm is True and e.affirm is not True
         false_no += affirm is False and e.affirm is not False
@@ -168,6 +191,10 @@ def recognizers(cache: Path, names: tuple[str, ...] | None = None) -> dict[str, 
         t0 = time.perf_counter()
         out[name] = make_recognizer(WavSpeechConfig(path=".", recognizer=name), OBJECTS, SYNONYMS, cache)
         print(f"{name}: loaded in {time.perf_counter() - t0:.2f} s")
+        if name == "whisper":  # the latency baseline: each utterance decoded once it has closed
+            at_end = make_recognizer(WavSpeechConfig(path=".", recognizer=name), OBJECTS, SYNONYMS, cache)
+            at_end.speculative = False
+            out["whisper-at-end"] = at_end
     return out
 
 

@@ -21,6 +21,7 @@ from placemate.runtime.config import TableConfig
 from placemate.runtime.messages import ROBOT_REF, Expression, Ref
 
 pytest.importorskip("faster_whisper", reason="needs the whisper extra: pip install 'placemate[whisper]'")
+from placemate.drivers.speech.grammar import written  # noqa: E402
 from placemate.drivers.speech.transcriber import plain  # noqa: E402
 from placemate.drivers.speech.whisper import (  # noqa: E402
     WhisperConfig,
@@ -100,6 +101,45 @@ def test_whispers_text_becomes_the_parsers_words() -> None:
     # at the length limit the last clause is unfinished: "right on the" without its object
     assert _unrepeated("right on the spoon, right on the spoon, right on the", cut=True) == \
         "right on the spoon"
+
+
+def test_a_sentence_is_put_to_whisper_as_it_writes_one() -> None:
+    assert written("no close to there") == " No, close to there."
+    assert written("that's it to the right of the fork") == " That's it, to the right of the fork."
+    assert written("no not there") == " No, not there."
+    assert written("yes") == " Yes."
+
+
+def test_only_text_with_words_the_parser_does_not_know_is_rescored(whisper: WhisperRecognizer) -> None:
+    assert whisper.rescorer is not None
+    assert whisper.rescorer.whole("no, a bit more to the left of the cup and also toward you")
+    assert not whisper.rescorer.whole("connect")
+    assert not whisper.rescorer.whole("i'm there")
+
+
+def test_whisper_scores_what_was_said_above_what_was_not(whisper: WhisperRecognizer) -> None:
+    assert whisper.rescorer is not None
+    for clip, said, other in (("tflm_yes_1000ms.wav", "yes", "no"), ("tflm_no_1000ms.wav", "no", "yes"),
+                              ("fc_back_0.wav", "back", "that's it")):
+        x = read_wav(AUDIO / clip).astype(np.float32) / 32768.0
+        right, wrong = whisper.rescorer.scores(x, [said, other])
+        assert right > wrong + 1.0, (clip, right, wrong)
+
+
+def test_pocketsphinx_sentence_is_taken_only_when_whisper_finds_it_about_as_likely(
+        whisper: WhisperRecognizer) -> None:
+    rescorer = whisper.rescorer
+    assert rescorer is not None
+    # unrelated speech that pocketsphinx forced into the vocabulary: far below Whisper's text
+    x = read_wav(AUDIO / "ps_002.wav").astype(np.float32) / 32768.0
+    assert rescorer.choose(x, "four queen of clothes", "fork way nope close") is None
+    x = read_wav(AUDIO / "fc_back_0.wav").astype(np.float32) / 32768.0
+    assert rescorer.choose(x, "back", "that's it") is None  # never an answer made up
+    if HAS_TTS:
+        from placemate.drivers.speech.synth import speak, with_noise
+
+        x = with_noise(speak("on there", "en-us"), 25.0, seed=3).astype(np.float32) / 32768.0
+        assert rescorer.choose(x, "i'm there", "on there") == "on there"
 
 
 def test_the_gate_rejects_what_whisper_doubts(whisper: WhisperRecognizer) -> None:

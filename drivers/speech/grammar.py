@@ -1,0 +1,100 @@
+"""Whisper's own judgement of a placing sentence it did not write.
+
+Whisper writes near-words for some voices ("i'm there" for "on there", "connect" for
+"correct"), which the parser cannot read. pocketsphinx, hearing the same utterance with the
+placing vocabulary and its language model, often gets such an utterance right. So when
+Whisper's text does not consist of the parser's words alone, pocketsphinx's sentence is put
+to Whisper: both texts are scored by Whisper on the same encoder output, teacher-forced
+(CTranslate2's `Whisper.align` gives each token's probability), and pocketsphinx's sentence
+is taken when its average token log-probability is at most `margin` below that of
+Whisper's own text (`answer_margin`, narrower, when it may hold a yes or a no). Speech
+outside the vocabulary is kept out twice: pocketsphinx must accept it (its free-phone
+margin) and Whisper must find the sentence nearly as likely as the words it wrote
+(measured on the tuning parts: docs/speech.md).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from placemate.drivers.speech.recognizer import RATE
+from placemate.drivers.speech.transcriber import may_hold_answer
+from placemate.runtime.vocabulary import (
+    AFFIRM,
+    HEARD_AS,
+    NO_HEARD_AS,
+    PHRASES,
+    SPOKEN,
+    tokens,
+    words_of,
+)
+
+MIN_WINDOW_S = 5  # the encoder's input, zero-padded (Whisper's usual 30 s is not needed)
+# The answer wordings: a comma goes after one that opens a sentence, as Whisper writes it
+# ("No, to the left"), so that punctuation does not weigh in the comparison.
+ANSWERS = frozenset({tuple(tokens(t)) for t in (*SPOKEN.yes, *SPOKEN.no)}
+                    | {p for p, (kind, _) in PHRASES.items() if kind == AFFIRM})
+
+
+def written(text: str) -> str:
+    """A parser-style text ("no to the left") as Whisper writes it (" No, to the left.")."""
+    words = text.split()
+    if not words:
+        return ""
+    opening = [k for k in range(1, len(words))
+               if tuple(tokens(" ".join(words[:k]))) in ANSWERS and not words[k - 1].endswith(",")]
+    if opening:
+        words[opening[-1] - 1] += ","
+    out = " ".join(words)
+    return " " + out[0].upper() + out[1:] + "."
+
+
+class Rescorer:
+    """Scores texts under Whisper for one utterance's audio and picks pocketsphinx's
+    sentence when Whisper agrees closely enough."""
+
+    def __init__(self, model: Any, tokenizer: Any, objects: Sequence[str],
+                 synonyms: Mapping[str, str] | None, margin: float, answer_margin: float) -> None:
+        self.model = model
+        self.tokenizer = tokenizer
+        self.margin = margin
+        self.answer_margin = answer_margin
+        self.known = (words_of(objects, synonyms) | NO_HEARD_AS
+                      | {w for near in HEARD_AS.values() for w in near}
+                      | {w for t in SPOKEN.texts() for w in tokens(t)})
+
+    def whole(self, text: str) -> bool:
+        """Every word of `text` is one the parser knows."""
+        return all(w in self.known for w in tokens(text) if w != ",")
+
+    def scores(self, x: np.ndarray, texts: Sequence[str]) -> list[float]:
+        """Whisper's average log-probability per token of each text, given audio `x`
+        (16 kHz floats): one encoder run, the texts teacher-forced in one batch."""
+        import ctranslate2
+
+        window = max(MIN_WINDOW_S, math.ceil(len(x) / RATE) + 1)
+        x = x[: window * RATE]
+        frames = window * 100
+        features = self.model.feature_extractor(x, padding=max(160, window * RATE - len(x)))
+        features = np.ascontiguousarray(features[None, :, :frames], dtype=np.float32)
+        whisper = self.model.model
+        encoded = np.asarray(whisper.encode(ctranslate2.StorageView.from_array(features), to_cpu=True))
+        batch = ctranslate2.StorageView.from_array(
+            np.ascontiguousarray(np.repeat(encoded, len(texts), axis=0)))
+        ids = [self.tokenizer.encode(written(t)) for t in texts]
+        results = whisper.align(batch, list(self.tokenizer.sot_sequence), ids, frames)
+        return [float(np.mean(np.log(np.maximum(1e-12, r.text_token_probs)))) for r in results]
+
+    def choose(self, x: np.ndarray, free: str, heard: str) -> str | None:
+        """pocketsphinx's sentence `heard` instead of Whisper's `free` text, or None (keep
+        Whisper's). One that may hold a yes or a no must be within the narrower
+        `answer_margin`: a misheard answer is the worst error."""
+        if not heard or heard == free:
+            return None
+        own, other = self.scores(x, [free, heard])
+        margin = self.answer_margin if may_hold_answer(heard) else self.margin
+        return heard if other >= own - margin else None
