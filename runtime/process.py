@@ -150,9 +150,13 @@ class Shutdown:
     def _watch(self) -> None:
         while True:
             info = signal.sigtimedwait(STOP_SIGNALS, WATCH_PERIOD_S)
+            # Only a stop signal counts: CPython's sigtimedwait, interrupted (a SIGSTOP then
+            # SIGCONT) after its timeout passed, returns a siginfo it never filled in.
             signum = info.si_signo if info is not None else self._caught
+            if signum not in STOP_SIGNALS:
+                signum = self._caught
             if signum:
-                self.request(signal.Signals(signum).name if signum in STOP_SIGNALS else "a stop signal")
+                self.request(signal.Signals(signum).name)
             elif self.parent_pid and os.getppid() != self.parent_pid:
                 self.request("parent gone")
             if self.reason and time.monotonic() - self._since > self.deadline:
