@@ -35,6 +35,10 @@ from placemate.runtime.grid import XY, Cell, Grid
 from placemate.runtime.messages import DIRECTIONS, ROBOT_REF, Ref, Scenario
 from placemate.runtime.vocabulary import PLAIN, sentence
 
+# A target this far (m) off the table is still reported where it lands, as the tracker
+# reports it (tracking's `edge_margin`, the planner's `pointing_margin`); one farther off is
+# not seen.
+REPORTED_MARGIN = 0.15
 # Separate random streams per step (the third word of the seed sequence).
 _POINT_STREAM = 1
 _SPEECH_STREAM = 2
@@ -215,8 +219,8 @@ class SimulatedPerson:
         return np.random.default_rng([self.scenario.seed, step, stream])
 
     def pointing(self, step: int) -> XY | None:
-        """The table point the person points at in `step`, or None (not pointing, or pointing
-        off the table, which the tracker does not report)."""
+        """The point the person points at in `step`, or None (not pointing, or pointing more
+        than `REPORTED_MARGIN` off the table, which the tracker does not report)."""
         p = self.params
         rng = self._rng(step, _POINT_STREAM)
         u_point, u_outlier = rng.random(2)
@@ -227,8 +231,8 @@ class SimulatedPerson:
         gx, gy = self.goal(step)
         x = gx + p.point_bias_x + sigma * float(noise[0])
         y = gy + p.point_bias_y + sigma * float(noise[1])
-        tx, ty = self.grid.size
-        if not (0.0 <= x <= tx and 0.0 <= y <= ty):
+        tx, ty, m = *self.grid.size, REPORTED_MARGIN
+        if not (-m <= x <= tx + m and -m <= y <= ty + m):
             return None
         return (x, y)
 

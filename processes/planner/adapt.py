@@ -49,13 +49,13 @@ def person_model(model: PlacementModel, profile: PersonProfile) -> PlacementMode
 
 
 @lru_cache(maxsize=16)
-def _inside(side: float, centres: tuple[float, ...], offsets: tuple[float, ...],
+def _inside(side: float, margin: float, centres: tuple[float, ...], offsets: tuple[float, ...],
             spreads: tuple[float, ...]) -> np.ndarray:
-    """(offsets, spreads, centres): the mass of N(centre + offset, spread²) within [0, side],
-    one axis of the calibrated model's M(λ) shifted by the offset."""
+    """(offsets, spreads, centres): the mass of N(centre + offset, spread²) within
+    [-margin, side + margin], one axis of the calibrated model's M(λ) shifted by the offset."""
     def inside(c: float, s: float) -> float:
         root2 = math.sqrt(2.0) * s
-        return 0.5 * (math.erf((side - c) / root2) - math.erf(-c / root2))
+        return 0.5 * (math.erf((side + margin - c) / root2) - math.erf((-margin - c) / root2))
 
     out: np.ndarray = np.maximum(np.array(
         [[[inside(c + o, s) for c in centres] for s in spreads] for o in offsets]), 1e-12)
@@ -86,8 +86,9 @@ class JointBelief:
         s = np.asarray(spreads, dtype=float)
         c: ModelConfig = model.config
         # (1 - ε_p) N(p; c + δ, σ² I) / M + ε_p / area, with N and M factorised over the axes
-        mx = _inside(grid.size[0], cx, tuple(xs), tuple(spreads))  # (Ox, S, Gx)
-        my = _inside(grid.size[1], cy, tuple(ys), tuple(spreads))  # (Oy, S, Gy)
+        margin = c.pointing_margin
+        mx = _inside(grid.size[0], margin, cx, tuple(xs), tuple(spreads))  # (Ox, S, Gx)
+        my = _inside(grid.size[1], margin, cy, tuple(ys), tuple(spreads))  # (Oy, S, Gy)
         self.norm_x = ((1.0 - c.point_outlier) / (2.0 * math.pi * s**2))[None, :, None] / mx
         self.norm_y = 1.0 / my
         self.floor = c.point_outlier / (grid.size[0] * grid.size[1])

@@ -14,8 +14,9 @@ The trial ends when the place is done (`trial/event placed`, with the placed xy 
 duration), on `trial/control stop` (aborted) or when the arm fails or does not answer. When
 the belief holds the goal to be where the arm cannot reach, the robot says so and hovers at
 the nearest cell it reaches (`planner/action` `say`, `unreachable`); a yes places there
-(reason `nearest_reachable`). After `max_steps` steps without a place it says so, takes the
-object home and the trial ends aborted (reason `max_steps`). A `trial/control` under the
+(reason `nearest_reachable`). After `max_steps` steps without a place it places its best
+guess if that holds half the belief, else says so, takes the object home and the trial ends
+aborted (reason `max_steps`). A `trial/control` under the
 planner's own name that is not its own re-announcement is rejected and counted.
 While a trial runs the belief is published right after each new observation (coalesced:
 one preview per burst) and at least 10 times a second (a preview of the open window,
@@ -137,7 +138,8 @@ class PlannerOptions:
         self.solver_config(0)
 
     def model_config(self) -> ModelConfig:
-        return ModelConfig(profile=self.profile, k=self.k, sigma=self.sigma)
+        return ModelConfig(profile=self.profile, k=self.k, sigma=self.sigma,
+                           pointing_margin=self.pointing_margin)
 
     def solver_config(self, trial: int) -> SolverConfig:
         return SolverConfig(horizon=self.horizon, width=self.width, top_x=self.top_x,

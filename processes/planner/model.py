@@ -48,6 +48,9 @@ class ModelConfig:
     answer_error: float = 0.1  # a yes/no is the wrong one (misspoken or misheard)
     ref_error: float = 0.1  # a stated relation does not hold for the goal
     softness: float = 0.04  # metres over which a left/right/front/behind boundary fades
+    # metres: pointings this far off the table are reported and count (the planner's
+    # `pointing_margin`), so a target's density is truncated there, not at the table's edge
+    pointing_margin: float = 0.15
     # How often the simulated person (in the solver's lookahead) gives each kind.
     point_rate: float = 0.9
     answer_rate: float = 0.9
@@ -60,6 +63,8 @@ class ModelConfig:
             raise ValueError(f"k: must be in (0, 1], got {self.k}")
         if not (math.isfinite(self.sigma) and self.sigma > 0):
             raise ValueError(f"sigma: must be positive metres, got {self.sigma}")
+        if not (math.isfinite(self.pointing_margin) and 0.0 <= self.pointing_margin <= 1.0):
+            raise ValueError(f"pointing_margin: must be within 0..1 metres, got {self.pointing_margin}")
         if not (math.isfinite(self.softness) and self.softness > 0):
             raise ValueError(f"softness: must be positive metres, got {self.softness}")
         for name in ("point_outlier", "answer_error", "ref_error"):
@@ -160,8 +165,10 @@ class PlacementModel:
         sigma = self.config.sigma
         root2 = math.sqrt(2.0) * sigma
 
+        m = self.config.pointing_margin
+
         def inside(centre: float, side: float) -> float:
-            return 0.5 * (math.erf((side - centre) / root2) - math.erf(-centre / root2))
+            return 0.5 * (math.erf((side + m - centre) / root2) - math.erf((-m - centre) / root2))
 
         g = self.grid
         dx, dy = g.cell_size

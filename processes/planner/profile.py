@@ -21,15 +21,23 @@ from typing import Any
 
 import numpy as np
 
-VERSION = 1
+VERSION = 2  # 2: offsets within +-0.16 m and the neutral prior's broad part
 FOLDER = "people"  # under the planner's state folder
 
-# The pointing hypotheses: offsets on a 4 cm lattice within +-12 cm per axis, two spreads.
-OFFSETS = tuple(round(-0.12 + 0.04 * i, 2) for i in range(7))
+# The pointing hypotheses: offsets on a 4 cm lattice within +-16 cm per axis, two spreads. A
+# trial's offset is the person's plus where in its cell the goal is (up to 6.3 cm,
+# `adapt.within_cell`), so a person offset of 10 cm needs trial offsets of 16 cm.
+OFFSETS = tuple(round(0.04 * i, 2) for i in range(-4, 5))
 SPREADS = (0.12, 0.2)
-# The neutral prior: offsets ~ N(0, OFFSET_PRIOR_SD^2 I) on the lattice, spreads as weighted.
-OFFSET_PRIOR_SD = 0.035
+# The neutral prior over the offsets: most people point about where they look (a narrow part,
+# N(0, OFFSET_PRIOR_SD^2 I) on the lattice), and some by many centimetres (OFFSET_BROAD of
+# the weight spread evenly over the lattice); the spreads as weighted.
+OFFSET_PRIOR_SD = 0.015
+OFFSET_BROAD = 0.3
 SPREAD_PRIOR = (0.85, 0.15)
+# A gesture-only trial applies the profile's mean offset on an axis from this many posterior
+# standard deviations away from none (`PersonProfile.sure_offset`).
+SURE_Z = 1.5
 # Each trial's posterior is mixed with this much of the neutral prior before it becomes the
 # next trial's prior: no hypothesis ever dies, so a person who changes is followed.
 NEUTRAL_MIX = 0.02
@@ -55,7 +63,8 @@ def hypothesis_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def neutral_weights() -> np.ndarray:
     dx, dy, s = hypothesis_arrays()
-    w = np.exp(-(dx**2 + dy**2) / (2.0 * OFFSET_PRIOR_SD**2))
+    narrow = np.exp(-(dx**2 + dy**2) / (2.0 * OFFSET_PRIOR_SD**2))
+    w = (1.0 - OFFSET_BROAD) * narrow / narrow.sum() + OFFSET_BROAD / len(narrow)
     w = w * np.asarray(SPREAD_PRIOR)[np.searchsorted(np.asarray(SPREADS), s)]
     out: np.ndarray = w / w.sum()
     return out
@@ -99,7 +108,7 @@ class PersonProfile:
         dx, dy, _ = hypothesis_arrays()
         return float(self.weights @ dx), float(self.weights @ dy)
 
-    def sure_offset(self, z: float = 2.0) -> tuple[float, float]:
+    def sure_offset(self, z: float = SURE_Z) -> tuple[float, float]:
         """The mean offset on each axis where it is at least `z` posterior standard deviations
         from none, else no offset on that axis."""
         dx, dy, _ = hypothesis_arrays()

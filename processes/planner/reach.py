@@ -14,7 +14,9 @@ it out. Without an answer the robot asks again; after a no it leaves that goal t
 solver's own hovers for the rest of the trial.
 
 The step limit. A trial that has not placed after `max_steps` steps ends: the last step's
-decision is "home" (the robot says so and takes the object home) instead of the solver's.
+decision is "home" (the robot says so and takes the object home) instead of the solver's,
+unless its best guess holds at least `PLACE_FLOOR` of the belief, which it places. Over the
+last `PLACE_FALL` of the budget the PLACE precondition falls towards that floor.
 
 Whether the last hover was an offer follows from the committed belief it was decided on,
 so it survives a restart from the trial checkpoint (a restarted planner does not keep a
@@ -36,6 +38,11 @@ from placemate.runtime.grid import Cell, Grid
 
 NOTICE = "I can't reach there; the nearest I can reach is here."
 UNREACHABLE_MIN = 0.7  # the belief mass that makes one reachable cell the nearest to the goal
+# Over the last PLACE_FALL of the step budget the PLACE precondition falls linearly from the
+# solver's (0.95) to PLACE_FLOOR at the last step; there, a best guess that holds at least
+# PLACE_FLOOR of the belief is placed rather than taken home.
+PLACE_FALL = 1.0 / 3.0
+PLACE_FLOOR = 0.5
 
 
 @dataclass(frozen=True)
@@ -123,16 +130,40 @@ class Limits:
         elif self.offer is not None and answer is False:
             self.declined = self.offer.goal  # the solver's own hovers go on from here
         held_before = core.held_xy
-        decision = core.step(obs)
+        decision = core.step(obs, self.place_min())
         self.offer = accepted if accepted is not None else self._offer_for(core.belief)
         if self.offer is not None:
             decision = self._override(Decision("place" if accepted else "hover", self.offer.cell,
                                                decision.value))
+        elif self.at_limit and decision.kind != "place":
+            guess = self.best_guess()
+            if guess is not None:
+                decision = self._override(Decision("place", guess, decision.value))
         if self.at_limit:
             # Nothing is left to answer: no hover for a yes or no to be about.
             core.last_action, core.held_xy = Decision("wait", None, decision.value), held_before
             decision, self.offer = Decision("home", None, decision.value), None
         return decision
+
+    def place_min(self) -> float:
+        """The PLACE precondition of the step about to be decided: the solver's until the
+        last `PLACE_FALL` of the budget, then falling linearly to `PLACE_FLOOR` at the last
+        step. Waiting costs the person's time, and the longer the robot has watched without
+        becoming sure, the less another step can add (a profile with no precondition keeps
+        none)."""
+        base = self.core.solver.place_min
+        span = max(1, round(PLACE_FALL * self.max_steps))
+        done = self.core.step_index + 1 - (self.max_steps - span)  # of the span, this step included
+        return min(base, base - (base - PLACE_FLOOR) * min(1.0, max(0.0, done / span)))
+
+    def best_guess(self) -> Cell | None:
+        """At the step limit: the likeliest cell the arm reaches, if it holds at least
+        `PLACE_FLOOR` of the belief (more likely right than wrong); None: take it home."""
+        core = self.core
+        b = core.belief
+        valid = core.solver.valid_mask
+        best = int(np.argmax(b if valid is None else np.where(valid, b, -1.0)))
+        return core.model.grid.cell(best) if b[best] >= PLACE_FLOOR * b.sum() else None
 
     def _offer_for(self, belief: np.ndarray) -> Offer | None:
         offer = None if self.reach is None else self.reach.offer(belief)

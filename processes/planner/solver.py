@@ -121,12 +121,16 @@ class Solver:
 
     # --- public ---
 
-    def decide(self, belief: np.ndarray, held_xy: XY | None) -> Decision:
+    def decide(self, belief: np.ndarray, held_xy: XY | None,
+               place_min: float | None = None) -> Decision:
+        """The action for `belief`; `place_min`, if given, is this decision's PLACE
+        precondition in place of the configured one (the step limit's falling threshold)."""
         self.model.check_belief(belief)
         b = (belief / belief.sum())[None, :]
         held = np.array([-1 if held_xy is None else self.model.grid.index(
             self.model.grid.cell_of(held_xy))])
-        _, q, cand = self._value(b, held, self.config.horizon)
+        pm = self.place_min if place_min is None else place_min
+        _, q, cand = self._value(b, held, self.config.horizon, pm)
         best = int(np.argmax(q[0]))
         value = float(q[0, best])
         m = cand.shape[1]
@@ -141,7 +145,7 @@ class Solver:
         b = (belief / belief.sum())[None, :]
         held = np.array([-1 if held_xy is None else self.model.grid.index(
             self.model.grid.cell_of(held_xy))])
-        _, q, _ = self._value(b, held, self.config.horizon)
+        _, q, _ = self._value(b, held, self.config.horizon, self.place_min)
         out: np.ndarray = q[0]
         return out
 
@@ -155,15 +159,16 @@ class Solver:
         out = np.argsort(-scored, axis=1, kind="stable")[:, : self.m]
         return out
 
-    def _value(self, b: np.ndarray, held: np.ndarray,
-               depth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Values (N,), Q (N, 1 + 2m) and candidate cells (N, m) of N beliefs (N, n)."""
+    def _value(self, b: np.ndarray, held: np.ndarray, depth: int,
+               place_min: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Values (N,), Q (N, 1 + 2m) and candidate cells (N, m) of N beliefs (N, n), PLACE
+        applying from `place_min` on."""
         nodes = b.shape[0]
         cand = self._candidates(b)
         bc = np.take_along_axis(b, cand, axis=1)
         q_place = REWARD_PLACE_GOOD * bc + REWARD_PLACE_BAD * (1.0 - bc)
-        if self.place_min > 0:
-            q_place = np.where(bc >= self.place_min, q_place, -np.inf)
+        if place_min > 0:
+            q_place = np.where(bc >= place_min, q_place, -np.inf)
         q_hover = self.hover_good * bc + self.hover_bad * (1.0 - bc)
         q_wait = np.full((nodes, 1), REWARD_WAIT)
         if depth > 1:
@@ -181,7 +186,7 @@ class Solver:
             flat_held = np.broadcast_to(child_held[:, :, None], weights.shape).reshape(-1)
             if keep.any():
                 child_v[keep] = self._value(child_b.reshape(-1, self.n)[keep], flat_held[keep],
-                                            depth - 1)[0]
+                                            depth - 1, place_min)[0]
             future = (weights * child_v.reshape(nodes, -1, k)).sum(axis=2)
             q_wait = q_wait + GAMMA * future[:, :1]
             q_hover = q_hover + GAMMA * future[:, 1:]

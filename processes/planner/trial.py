@@ -142,7 +142,9 @@ class TrialCore:
         if xy is not None and a is not None and a.kind == "hover":
             self.last_action = Decision("hover", self.model.grid.cell_of(xy), a.value)
 
-    def step(self, obs: Observation) -> Decision:
+    def step(self, obs: Observation, place_min: float | None = None) -> Decision:
+        """Update the belief with the step's observation and decide; `place_min`, if given,
+        is this step's PLACE precondition (`reach.Limits`' falling threshold)."""
         if self.done:
             raise RuntimeError("the trial is over: the object was placed")
         self.trace.append(Evidence(obs, self.hovered, self.held_xy))
@@ -160,7 +162,7 @@ class TrialCore:
                 self.known.update(usable, self.hovered, self.held_xy)
         else:
             self._belief = self.model.update(self._belief, usable, self.hovered, self.held_xy)
-        decision = self.solver.decide(self.belief, self.held_xy)
+        decision = self.solver.decide(self.belief, self.held_xy, place_min)
         self.last_action = decision
         if decision.cell is not None:
             self.held_xy = self.model.grid.center(decision.cell)

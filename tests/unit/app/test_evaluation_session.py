@@ -46,7 +46,7 @@ def test_rows_per_trial_index_and_the_profile_learned_between_them() -> None:
         _, profile = e.session_trial("GYR", "simple", 0, index, profile)
     ox, oy = profile.offset()
     assert profile.trials == 3
-    assert ox > 0.02 and oy < -0.02  # the person points +10 cm in x, -8 cm in y
+    assert ox > 0.02 and oy < -0.01  # toward the person's +10 cm in x and -8 cm in y
 
 
 def test_without_adaptation_the_planner_keeps_its_fixed_model() -> None:

@@ -137,15 +137,16 @@ def test_a_trials_offsets_add_where_in_its_cell_the_goal_is() -> None:
     dx, dy, s = hypothesis_arrays()
     on_x = [float(w[(np.abs(dx - o) < 1e-9) & (np.abs(dy) < 1e-9) & (s == SPREADS[0])][0])
             for o in OFFSETS]
-    assert on_x[2] == pytest.approx(on_x[3], rel=1e-6) == pytest.approx(on_x[4], rel=1e-6)
-    assert 0 < on_x[1] < 0.1 * on_x[3] and on_x[0] < 1e-9
+    i = OFFSETS.index(0.0)
+    assert on_x[i - 1] == pytest.approx(on_x[i], rel=1e-6) == pytest.approx(on_x[i + 1], rel=1e-6)
+    assert 0 < on_x[i - 2] < 0.1 * on_x[i] and on_x[i - 3] < 1e-9
     assert w.sum() == pytest.approx(1.0)
 
 
 def test_a_gesture_only_trial_applies_only_an_offset_the_profile_is_sure_of() -> None:
     unsure = PersonProfile.neutral()
     assert unsure.sure_offset() == (0.0, 0.0)
-    sure = profile_at(OFFSETS[5], OFFSETS[1], SPREADS[0])
+    sure = profile_at(0.08, -0.08, SPREADS[0])
     assert sure.sure_offset() == pytest.approx((0.08, -0.08), abs=1e-6)
     joint = trial_belief(MODEL, sure, identifiable=False)
     assert joint.hypothesis_weights.shape == (1,)
@@ -155,10 +156,10 @@ def test_a_learned_profile_sharpens_the_next_trial_with_pointing_alone() -> None
     """With the person's offset known, a gesture-only trial aims at the right cell."""
     goal_cell = (4, 7)
     goal = GRID.center(goal_cell)
-    aim = (goal[0] + OFFSETS[5], goal[1] + OFFSETS[1])  # +8 cm, -8 cm
+    aim = (goal[0] + 0.08, goal[1] - 0.08)
     beliefs = {}
     for name, profile in (("neutral", PersonProfile.neutral()),
-                          ("learned", profile_at(OFFSETS[5], OFFSETS[1], SPREADS[0]))):
+                          ("learned", profile_at(0.08, -0.08, SPREADS[0]))):
         core = TrialCore(MODEL, SolverConfig(seed=1), "G", profile=profile)
         for _ in range(8):
             core.step(Observation(pointing=aim))

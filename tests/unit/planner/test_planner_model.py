@@ -46,10 +46,10 @@ def test_transition_alone() -> None:
     assert np.allclose(out, predicted(PRIOR))
 
 
-def on_table_mass(centre: float, side: float, sigma: float) -> float:
-    """P(0 <= centre + sigma * Z <= side) for a standard normal Z."""
+def on_table_mass(centre: float, side: float, sigma: float, margin: float = 0.15) -> float:
+    """P(-margin <= centre + sigma * Z <= side + margin) for a standard normal Z."""
     r = math.sqrt(2) * sigma
-    return 0.5 * (math.erf((side - centre) / r) - math.erf(-centre / r))
+    return 0.5 * (math.erf((side + margin - centre) / r) - math.erf((-margin - centre) / r))
 
 
 @pytest.mark.parametrize("profile", ["calibrated", "paper"])
@@ -62,7 +62,8 @@ def test_pointing_update(profile: str) -> None:
         if profile == "paper":
             lik.append(gauss**frames)  # every frame counts (eq. 10 per frame)
         else:  # one aggregated target, a 10% outlier floor uniform over the 0.24 m^2 table,
-            # the Gaussian renormalised to its mass on the table (targets off it are never seen)
+            # the Gaussian renormalised to its mass within the pointing margin around the table
+            # (targets farther off are never seen)
             on_table = on_table_mass(cx, 0.4, sigma) * on_table_mass(cy, 0.6, sigma)
             lik.append(0.9 * gauss / (2 * math.pi * sigma**2 * on_table) + 0.1 / 0.24)
     expected = normalised([p * q for p, q in zip(predicted(PRIOR), lik, strict=True)])
@@ -211,8 +212,9 @@ def test_lookahead_tables_match_the_update(profile: str) -> None:
 
 
 def test_calibrated_pointing_knows_the_tracker_sees_only_the_table() -> None:
-    # A goal in a corner cell: the targets the tracker reports (those on the table) lean
-    # inward; the calibrated likelihood, renormalised to the table, still finds the corner.
+    # A goal in a corner cell: the targets the tracker reports (those on the table or within
+    # the 0.15 m margin around it) lean inward; the calibrated likelihood, renormalised to
+    # that area, still finds the corner.
     grid = Grid((1.135, 1.88), (9, 15))
     m = PlacementModel(grid, {}, ModelConfig())
     goal = grid.center((0, 14))
@@ -221,7 +223,7 @@ def test_calibrated_pointing_knows_the_tracker_sees_only_the_table() -> None:
     seen = 0
     while seen < 60:
         x, y = rng.normal(goal, 0.12)
-        if 0 <= x <= 1.135 and 0 <= y <= 1.88:
+        if -0.15 <= x <= 1.135 + 0.15 and -0.15 <= y <= 1.88 + 0.15:
             b = m.update(b, Observation(pointing=(float(x), float(y))), None, None)
             seen += 1
     assert grid.cell(int(np.argmax(b))) == (0, 14)

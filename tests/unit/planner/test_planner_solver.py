@@ -28,9 +28,11 @@ def two_cell_generative(profile: str, cfg: ModelConfig) -> tuple[list[list[float
     centres = [(0.05, 0.05), (0.15, 0.05)]
     area = 0.2 * 0.1
     r = math.sqrt(2) * cfg.sigma
-    # The calibrated Gaussian is renormalised to its mass on the 0.2 m x 0.1 m table.
-    on_x = [0.5 * (math.erf((0.2 - x) / r) - math.erf(-x / r)) for x, _ in centres]
-    on_y = 0.5 * (math.erf((0.1 - 0.05) / r) - math.erf(-0.05 / r))
+    # The calibrated Gaussian is renormalised to its mass within the pointing margin around
+    # the 0.2 m x 0.1 m table.
+    m = cfg.pointing_margin
+    on_x = [0.5 * (math.erf((0.2 + m - x) / r) - math.erf((-m - x) / r)) for x, _ in centres]
+    on_y = 0.5 * (math.erf((0.1 + m - 0.05) / r) - math.erf((-m - 0.05) / r))
     lik = [[0.0, 0.0], [0.0, 0.0]]  # lik[j][g]
     for j, (jx, jy) in enumerate(centres):
         for g, (gx, gy) in enumerate(centres):
@@ -126,6 +128,8 @@ def test_the_choices_change_with_the_belief() -> None:
     assert solver.decide(fairly_sure, None).kind == "hover"
     no_precondition = Solver(m, SolverConfig(horizon=2, exact=True, place_min=0.0), "GY")
     assert no_precondition.decide(fairly_sure, None).kind == "place"
+    # A decision's own precondition (the step limit's falling one) replaces the configured one.
+    assert solver.decide(fairly_sure, None, place_min=0.85).kind == "place"
     paper = PlacementModel(TWO, {}, ModelConfig(profile="paper"))
     assert Solver(paper, SolverConfig(), "GY").place_min == 0.0
 

@@ -1,6 +1,7 @@
 """What the arm cannot do (`reach`) and the step limit, in one planner trial on fake clocks:
 the robot offers the nearest reachable cell when the belief holds the goal out of reach,
-places there after a yes, and ends a trial at `max_steps` by taking the object home."""
+places there after a yes, and ends a trial at `max_steps` by taking the object home (or by
+placing its best guess, which the falling PLACE precondition leads to)."""
 
 from __future__ import annotations
 
@@ -10,10 +11,13 @@ import numpy as np
 import pytest
 
 from placemate.processes.planner.arm_link import ArmLink
-from placemate.processes.planner.reach import NOTICE, UNREACHABLE_MIN, Offer, Reach
+from placemate.processes.planner.model import ModelConfig, Observation, PlacementModel
+from placemate.processes.planner.reach import NOTICE, PLACE_FLOOR, UNREACHABLE_MIN, Limits, Offer, Reach
 from placemate.processes.planner.session import End, TrialSession, action_message
+from placemate.processes.planner.solver import SolverConfig
+from placemate.processes.planner.trial import TrialCore
 from placemate.runtime.messages import Action, Header, decode, encode
-from tests.unit.planner.test_planner_session import GRID, LEFT_HALF, START, Clocks, finish, setup
+from tests.unit.planner.test_planner_session import GRID, LEFT_HALF, MODEL, START, Clocks, finish, setup
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -155,3 +159,31 @@ def test_the_offer_adds_up_the_unreachable_cells_that_share_a_nearest_reachable_
     b[GRID.index((3, 12))] += 0.5
     b[GRID.index((4, 12))] += 0.49  # the next row: nearest to (4, 7)
     assert reach.offer(b) is None
+
+
+def test_the_place_precondition_falls_over_the_last_third_of_the_step_budget() -> None:
+    core = TrialCore(MODEL, SolverConfig(), "G")
+    limits = Limits(core, None, 30)
+    thresholds = []
+    for _ in range(30):
+        thresholds.append(limits.place_min())
+        core.step_index += 1
+    assert thresholds[:20] == [0.95] * 20  # the solver's own until the last 10 steps
+    assert thresholds[20:] == sorted(thresholds[20:], reverse=True)
+    assert thresholds[20] < 0.95 and thresholds[-1] == pytest.approx(PLACE_FLOOR)
+    paper = TrialCore(PlacementModel(GRID, {}, ModelConfig(profile="paper")), SolverConfig(), "G")
+    assert Limits(paper, None, 30).place_min() == 0.0  # no precondition stays none
+
+
+def test_at_the_step_limit_a_best_guess_is_placed_not_taken_home() -> None:
+    goal = GRID.center((2, 5))
+    sure = Limits(TrialCore(MODEL, SolverConfig(), "G"), None, 3)
+    for _ in range(3):
+        d = sure.step(Observation(pointing=goal))
+    # Three pointings leave the belief short of 0.95 but more likely right than wrong.
+    assert 0.5 < float(sure.core.belief.max()) < 0.95
+    assert (d.kind, d.cell, sure.core.done, sure.at_limit) == ("place", (2, 5), True, False)
+    unsure = Limits(TrialCore(MODEL, SolverConfig(), "G"), None, 3)
+    for _ in range(3):
+        d = unsure.step(Observation())
+    assert d.kind == "home" and unsure.at_limit

@@ -7,7 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from placemate.drivers.sim.person import PERSON_PRESETS, PersonParams, SimulatedPerson, relation_holds
+from placemate.drivers.sim.person import (
+    PERSON_PRESETS,
+    REPORTED_MARGIN,
+    PersonParams,
+    SimulatedPerson,
+    relation_holds,
+)
 from placemate.drivers.sim.scenario import make_scenario
 from placemate.processes.speech.parser import parse
 from placemate.runtime.config import DEFAULT_OBJECTS
@@ -103,13 +109,16 @@ def test_outliers_widen_the_tails() -> None:
     assert far(wild) > 0.1
 
 
-def test_pointing_off_the_table_is_not_seen() -> None:
+def test_pointing_far_off_the_table_is_not_seen() -> None:
+    # As the tracker reports them: off the table within REPORTED_MARGIN, not beyond.
     p = person((Goal((0.02, 0.02), 0),), p_point=1.0, point_sigma=0.1)
     points = [p.pointing(s) for s in range(500)]
     assert any(xy is None for xy in points)
+    assert any(xy is not None and min(xy) < 0 for xy in points)
+    m = REPORTED_MARGIN
     for xy in points:
         if xy is not None:
-            assert 0 <= xy[0] <= 1.135 and 0 <= xy[1] <= 1.88
+            assert -m <= xy[0] <= 1.135 + m and -m <= xy[1] <= 1.88 + m
 
 
 def test_answers_yes_only_over_the_goal_cell() -> None:
