@@ -15,13 +15,11 @@ margin) and Whisper must find the sentence nearly as likely as the words it wrot
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from placemate.drivers.speech.recognizer import RATE
 from placemate.drivers.speech.transcriber import may_hold_answer
 from placemate.runtime.vocabulary import (
     AFFIRM,
@@ -33,7 +31,6 @@ from placemate.runtime.vocabulary import (
     words_of,
 )
 
-MIN_WINDOW_S = 5  # the encoder's input, zero-padded (Whisper's usual 30 s is not needed)
 # The answer wordings: a comma goes after one that opens a sentence, as Whisper writes it
 # ("No, to the left"), so that punctuation does not weigh in the comparison.
 ANSWERS = frozenset({tuple(tokens(t)) for t in (*SPOKEN.yes, *SPOKEN.no)}
@@ -71,30 +68,27 @@ class Rescorer:
         """Every word of `text` is one the parser knows."""
         return all(w in self.known for w in tokens(text) if w != ",")
 
-    def scores(self, x: np.ndarray, texts: Sequence[str]) -> list[float]:
-        """Whisper's average log-probability per token of each text, given audio `x`
-        (16 kHz floats): one encoder run, the texts teacher-forced in one batch."""
+    def scores(self, features: tuple[np.ndarray, int], texts: Sequence[str]) -> list[float]:
+        """Whisper's average log-probability per token of each text, given the utterance's
+        encoder input and frame count (`WhisperRecognizer.features`): one encoder run, the
+        texts teacher-forced in one batch."""
         import ctranslate2
 
-        window = max(MIN_WINDOW_S, math.ceil(len(x) / RATE) + 1)
-        x = x[: window * RATE]
-        frames = window * 100
-        features = self.model.feature_extractor(x, padding=max(160, window * RATE - len(x)))
-        features = np.ascontiguousarray(features[None, :, :frames], dtype=np.float32)
+        mel, frames = features
         whisper = self.model.model
-        encoded = np.asarray(whisper.encode(ctranslate2.StorageView.from_array(features), to_cpu=True))
+        encoded = np.asarray(whisper.encode(ctranslate2.StorageView.from_array(mel), to_cpu=True))
         batch = ctranslate2.StorageView.from_array(
             np.ascontiguousarray(np.repeat(encoded, len(texts), axis=0)))
         ids = [self.tokenizer.encode(written(t)) for t in texts]
         results = whisper.align(batch, list(self.tokenizer.sot_sequence), ids, frames)
         return [float(np.mean(np.log(np.maximum(1e-12, r.text_token_probs)))) for r in results]
 
-    def choose(self, x: np.ndarray, free: str, heard: str) -> str | None:
+    def choose(self, features: tuple[np.ndarray, int], free: str, heard: str) -> str | None:
         """pocketsphinx's sentence `heard` instead of Whisper's `free` text, or None (keep
         Whisper's). One that may hold a yes or a no must be within the narrower
         `answer_margin`: a misheard answer is the worst error."""
         if not heard or heard == free:
             return None
-        own, other = self.scores(x, [free, heard])
+        own, other = self.scores(features, [free, heard])
         margin = self.answer_margin if may_hold_answer(heard) else self.margin
         return heard if other >= own - margin else None

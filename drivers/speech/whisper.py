@@ -141,7 +141,7 @@ class WhisperRecognizer(Transcribing):
         if (self.rescorer is not None and no_speech <= w.max_no_speech
                 and (rejected or not self.rescorer.whole(text))):
             heard = self.placing_sentence(start, end)
-            chosen = self.rescorer.choose(x, text, heard)
+            chosen = self.rescorer.choose(self.features(x), text, heard)
             if chosen is not None:  # pocketsphinx's sentence, which Whisper finds about as likely
                 return Hearing(chosen, confidence, start, end, check=heard)
             check = None if rejected or not may_hold_answer(text) else heard
@@ -150,17 +150,22 @@ class WhisperRecognizer(Transcribing):
         return Hearing(text, confidence, start, end, rejected,
                        answer_ok=logprob >= w.min_answer_logprob, check=check)
 
+    def features(self, x: np.ndarray) -> tuple[np.ndarray, int]:
+        """The encoder's input for float audio (1, mels, frames), zero-padded to a window of
+        whole seconds a little longer than the audio, and its frame count."""
+        window = min(MAX_WINDOW_S, max(MIN_WINDOW_S, math.ceil(len(x) / RATE) + 1))
+        x = x[: window * RATE]
+        frames = window * 100
+        features = self.model.feature_extractor(x, padding=max(160, window * RATE - len(x)))
+        return np.ascontiguousarray(features[None, :, :frames], dtype=np.float32), frames
+
     def transcribe(self, x: np.ndarray) -> tuple[str, float, float]:
         """Text, average token log-probability and no-speech probability of float audio."""
         import ctranslate2
 
         seconds = len(x) / RATE
-        window = min(MAX_WINDOW_S, max(MIN_WINDOW_S, math.ceil(seconds) + 1))
-        x = x[: window * RATE]
-        features = self.model.feature_extractor(x, padding=max(160, window * RATE - len(x)))
-        frames = window * 100
+        features, _ = self.features(x)
         room = 8 + int(TOKENS_PER_S * seconds)  # tokens the text may take
-        features = np.ascontiguousarray(features[None, :, :frames], dtype=np.float32)
         result = self.model.model.generate(
             ctranslate2.StorageView.from_array(features), [self.prompt], beam_size=1,
             return_scores=True, return_no_speech_prob=True,

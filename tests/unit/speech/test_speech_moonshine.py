@@ -5,33 +5,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from placemate.drivers.speech import WavSpeechConfig, make_recognizer
 from placemate.drivers.speech.lm import BARE_WORDS, training_sentences
 from placemate.drivers.speech.recognizer import Recognizer, read_wav
-from placemate.processes.speech.main import sure_of_answer
-from placemate.processes.speech.parser import parse
 from placemate.runtime.messages import ROBOT_REF, Ref
-
-AUDIO = Path(__file__).resolve().parents[2] / "data" / "audio"
-OBJECTS = ("bowl", "fork", "spoon", "cup")
-SYNONYMS = {"box": ROBOT_REF}
+from tests.support.speech import AUDIO, OBJECTS, SYNONYMS, understood
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def understood(recognizer: object, samples: np.ndarray) -> tuple[bool | None, set[Ref]]:
-    affirm: bool | None = None
-    refs: set[Ref] = set()
-    for h in recognizer.utterances(samples):  # type: ignore[attr-defined]
-        e = parse(h.text, OBJECTS, SYNONYMS)
-        if h.rejected or not sure_of_answer(e, h, OBJECTS, SYNONYMS):
-            continue
-        affirm = e.affirm if e.affirm is not None else affirm
-        refs.update(e.refs)
-    return affirm, refs
 
 
 @pytest.fixture(scope="module")

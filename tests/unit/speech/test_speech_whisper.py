@@ -15,10 +15,11 @@ import pytest
 
 from placemate.drivers.speech import Heard, SceneInfo, WavSpeechConfig, make_speech
 from placemate.drivers.speech.recognizer import RATE, read_wav
-from placemate.processes.speech.main import Listener, sure_of_answer
+from placemate.processes.speech.main import Listener
 from placemate.processes.speech.parser import parse
 from placemate.runtime.config import TableConfig
 from placemate.runtime.messages import ROBOT_REF, Expression, Ref
+from tests.support.speech import AUDIO, OBJECTS, SYNONYMS, understood
 
 pytest.importorskip("faster_whisper", reason="needs the whisper extra: pip install 'placemate[whisper]'")
 from placemate.drivers.speech.grammar import written  # noqa: E402
@@ -29,9 +30,6 @@ from placemate.drivers.speech.whisper import (  # noqa: E402
     _unrepeated,
 )
 
-AUDIO = Path(__file__).resolve().parents[2] / "data" / "audio"
-OBJECTS = ("bowl", "fork", "spoon", "cup")
-SYNONYMS = {"box": ROBOT_REF}
 HAS_TTS = shutil.which("espeak-ng") is not None and shutil.which("sox") is not None
 
 pytestmark = pytest.mark.timeout(120)
@@ -40,20 +38,6 @@ pytestmark = pytest.mark.timeout(120)
 @pytest.fixture(scope="module")
 def whisper() -> WhisperRecognizer:
     return WhisperRecognizer(OBJECTS, SYNONYMS, WhisperConfig())
-
-
-def understood(recognizer: WhisperRecognizer, samples: np.ndarray) -> tuple[bool | None, set[Ref]]:
-    """The answer and references of everything accepted in `samples`, as the speech
-    process would take them."""
-    affirm: bool | None = None
-    refs: set[Ref] = set()
-    for h in recognizer.utterances(samples):
-        e = parse(h.text, OBJECTS, SYNONYMS)
-        if h.rejected or not sure_of_answer(e, h, OBJECTS, SYNONYMS):
-            continue
-        affirm = e.affirm if e.affirm is not None else affirm
-        refs.update(e.refs)
-    return affirm, refs
 
 
 @pytest.mark.parametrize(
@@ -122,7 +106,7 @@ def test_whisper_scores_what_was_said_above_what_was_not(whisper: WhisperRecogni
     for clip, said, other in (("tflm_yes_1000ms.wav", "yes", "no"), ("tflm_no_1000ms.wav", "no", "yes"),
                               ("fc_back_0.wav", "back", "that's it")):
         x = read_wav(AUDIO / clip).astype(np.float32) / 32768.0
-        right, wrong = whisper.rescorer.scores(x, [said, other])
+        right, wrong = whisper.rescorer.scores(whisper.features(x), [said, other])
         assert right > wrong + 1.0, (clip, right, wrong)
 
 
@@ -132,14 +116,14 @@ def test_pocketsphinx_sentence_is_taken_only_when_whisper_finds_it_about_as_like
     assert rescorer is not None
     # unrelated speech that pocketsphinx forced into the vocabulary: far below Whisper's text
     x = read_wav(AUDIO / "ps_002.wav").astype(np.float32) / 32768.0
-    assert rescorer.choose(x, "four queen of clothes", "fork way nope close") is None
+    assert rescorer.choose(whisper.features(x), "four queen of clothes", "fork way nope close") is None
     x = read_wav(AUDIO / "fc_back_0.wav").astype(np.float32) / 32768.0
-    assert rescorer.choose(x, "back", "that's it") is None  # never an answer made up
+    assert rescorer.choose(whisper.features(x), "back", "that's it") is None  # never an answer made up
     if HAS_TTS:
         from placemate.drivers.speech.synth import speak, with_noise
 
         x = with_noise(speak("on there", "en-us"), 25.0, seed=3).astype(np.float32) / 32768.0
-        assert rescorer.choose(x, "i'm there", "on there") == "on there"
+        assert rescorer.choose(whisper.features(x), "i'm there", "on there") == "on there"
 
 
 def test_the_gate_rejects_what_whisper_doubts(whisper: WhisperRecognizer) -> None:
