@@ -6,7 +6,11 @@ rows are the hypotheses of `profile.hypothesis_arrays()` (an offset (dx, dy) and
 and whose columns are the goal cells. Pointing is scored under each hypothesis; answers
 and references do not depend on it, but by moving the goal they move the hypotheses: a
 "yes" over a cell says where the goal is, and the person's pointings around it then say
-how they point. The planner plans on the goal marginal.
+how they point. The planner plans on the goal marginal. The person's yes/no error rate ε_a
+is not taken as known within a trial: under each goal the trial's answers so far are right or
+wrong, and the next answer's likelihood is ε_a's Beta predictive given them (the profile's
+counts as the prior), so a streak of yeses that every other goal calls wrong counts for less
+than as many independent ones.
 
 `learn` replays a finished trial's observations (all kinds, whatever the configuration:
 the profile is about the person) through a `JointBelief` started from the profile, and
@@ -26,7 +30,7 @@ from functools import lru_cache
 import numpy as np
 
 from placemate.processes.planner.model import ModelConfig, Observation, PlacementModel
-from placemate.processes.planner.profile import OFFSETS, SPREADS, PersonProfile
+from placemate.processes.planner.profile import ERROR_BOUNDS, OFFSETS, SPREADS, PersonProfile
 from placemate.runtime.grid import XY, Cell, Grid
 
 
@@ -71,8 +75,14 @@ class JointBelief:
     per pointing and one product over the (K, n) array."""
 
     def __init__(self, model: PlacementModel, xs: Sequence[float], ys: Sequence[float],
-                 spreads: Sequence[float], prior: np.ndarray) -> None:
+                 spreads: Sequence[float], prior: np.ndarray,
+                 answer_errors: tuple[float, float] | None = None) -> None:
         self.model = model
+        # The Beta pseudo-counts (wrong, right) of the person's yes/no errors (None: the
+        # model's fixed ε_a); per goal cell, the trial's answers that goal makes wrong / right.
+        self.answer_errors = answer_errors
+        self.wrong = np.zeros(model.n)
+        self.right = np.zeros(model.n)
         grid: Grid = model.grid
         k = len(xs) * len(ys) * len(spreads)
         if prior.shape != (k,):
@@ -112,6 +122,8 @@ class JointBelief:
         """Start from a goal belief, the hypotheses at their prior (a resumed trial)."""
         self.w = self.prior[:, None] * (belief / belief.sum())[None, :]
         self._marginal = self.w.sum(axis=0)
+        self.wrong[:] = 0.0
+        self.right[:] = 0.0
 
     def pointing_lik(self, target: XY) -> np.ndarray:
         """(K, n) p(target | hypothesis, goal cell)."""
@@ -125,9 +137,32 @@ class JointBelief:
         out: np.ndarray = lik.reshape(ox * oy * ns, gx * gy)
         return out
 
+    def _agrees(self, obs: Observation, hovered: Cell | None) -> np.ndarray | None:
+        """(n,) whether the step's yes/no is right if the goal is each cell (None: no answer
+        to a hover, or ε_a taken as the model's)."""
+        if self.answer_errors is None or obs.answer is None or hovered is None:
+            return None
+        out: np.ndarray = (np.arange(self.model.n) == self.model.grid.index(hovered)) == obs.answer
+        return out
+
+    def answer_lik(self, agrees: np.ndarray) -> np.ndarray:
+        """(n,) p(answer | goal, the trial's answers so far): with ε_a unknown, Beta
+        distributed, its predictive given the answers each goal makes wrong and right (so
+        a streak of answers wrong under a goal makes the next one likelier wrong, too)."""
+        assert self.answer_errors is not None
+        wrong, right = self.answer_errors
+        low, high = ERROR_BOUNDS
+        eps = np.clip((wrong + self.wrong) / (wrong + right + self.wrong + self.right), low, high)
+        out: np.ndarray = np.where(agrees, 1.0 - eps, eps)
+        return out
+
     def posterior(self, obs: Observation, hovered: Cell | None, held_xy: XY | None) -> np.ndarray:
         """The joint after one step's observation, without committing it."""
         post = self.model.predict(self.w)
+        agrees = self._agrees(obs, hovered)
+        if agrees is not None:
+            post *= self.answer_lik(agrees)[None, :]
+            obs = dataclasses.replace(obs, answer=None)
         if obs.answer is not None or obs.refs:
             rest = self.model.loglik(dataclasses.replace(obs, pointing=None), hovered, held_xy)
             post *= np.exp(rest - rest.max())[None, :]
@@ -143,6 +178,10 @@ class JointBelief:
     def update(self, obs: Observation, hovered: Cell | None, held_xy: XY | None) -> None:
         self.w = self.posterior(obs, hovered, held_xy)
         self._marginal = self.w.sum(axis=0)
+        agrees = self._agrees(obs, hovered)
+        if agrees is not None:
+            self.right += agrees
+            self.wrong += ~agrees
 
 
 def _cell_kernel(step: float, cell: float) -> np.ndarray:
@@ -182,9 +221,10 @@ def trial_belief(model: PlacementModel, profile: PersonProfile, identifiable: bo
     is sure of it (`PersonProfile.sure_offset`; nothing in the trial could correct a wrong
     one)."""
     if identifiable:
-        return JointBelief(model, OFFSETS, OFFSETS, SPREADS, within_cell(profile.weights, model.grid))
+        return JointBelief(model, OFFSETS, OFFSETS, SPREADS, within_cell(profile.weights, model.grid),
+                           profile.answer_errors)
     ox, oy = profile.sure_offset()
-    return JointBelief(model, (ox,), (oy,), (profile.spread(),), np.ones(1))
+    return JointBelief(model, (ox,), (oy,), (profile.spread(),), np.ones(1), profile.answer_errors)
 
 
 def learn(profile: PersonProfile, model: PlacementModel,

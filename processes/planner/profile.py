@@ -42,11 +42,12 @@ SURE_Z = 1.5
 # next trial's prior: no hypothesis ever dies, so a person who changes is followed.
 NEUTRAL_MIX = 0.02
 
-# Beta priors (pseudo-counts) of the error rates and the answer rate, and their bounds: with
-# 20 pseudo-answers a few errors move an estimate little, and the bounds keep a yes/no and
+# Beta priors (pseudo-counts) of the error rates and the answer rate, and their bounds: the
+# pseudo-counts say how much a few errors move an estimate, and the bounds keep a yes/no and
 # a reference worth at least a likelihood ratio of (1 - 0.3) / 0.3 = 2.3 however often
-# the person erred.
-ANSWER_ERROR_PRIOR = (2.8, 17.2)  # (wrong, right): mean 0.14
+# the person erred. A new person's yes/no error rate is known least (10 pseudo-answers):
+# within a trial it is taken as unknown under this prior (`adapt.JointBelief.answer_lik`).
+ANSWER_ERROR_PRIOR = (1.2, 8.8)  # (wrong, right): mean 0.12
 REF_ERROR_PRIOR = (2.0, 18.0)  # (false, true): mean 0.1
 ERROR_BOUNDS = (0.04, 0.3)
 ANSWER_PRIOR = (9.0, 1.0)  # (answered, unanswered hovers): mean 0.9

@@ -37,7 +37,7 @@ from placemate.processes.planner.trial import TrialCore
 from placemate.runtime.grid import Cell, Grid
 
 NOTICE = "I can't reach there; the nearest I can reach is here."
-UNREACHABLE_MIN = 0.7  # the belief mass that makes one reachable cell the nearest to the goal
+UNREACHABLE_MIN = 0.6  # the belief mass that makes one reachable cell the nearest to the goal
 # Over the last PLACE_FALL of the step budget the PLACE precondition falls linearly from the
 # solver's (0.95) to PLACE_FLOOR at the last step; there, a best guess that holds at least
 # PLACE_FLOOR of the belief is placed rather than taken home.

@@ -58,6 +58,56 @@ def test_one_hypothesis_without_offset_is_the_models_own_update() -> None:
         np.testing.assert_allclose(joint.marginal, belief, rtol=1e-9, atol=1e-12)
 
 
+def test_a_streak_of_yeses_counts_less_than_independent_ones() -> None:
+    """With ε_a unknown (Beta, the new person's prior), each yes over the same cell multiplies
+    its odds by less than the one before: answers wrong under every other goal make a large
+    ε_a likelier there. The first yes counts as the prior's mean says; a preview changes
+    nothing."""
+    wrong, right = PersonProfile.neutral().answer_errors
+    joint = JointBelief(MODEL, (0.0,), (0.0,), (MODEL.config.sigma,), np.ones(1), (wrong, right))
+    h, other = GRID.index((4, 7)), GRID.index((1, 1))
+    yes = Observation(answer=True)
+    joint.posterior(yes, (4, 7), None)
+    assert not joint.wrong.any() and not joint.right.any()
+    gains = []
+    for _ in range(4):
+        before = joint.marginal[h] / joint.marginal[other]
+        joint.update(yes, (4, 7), None)
+        gains.append(joint.marginal[h] / joint.marginal[other] / before)
+    first = right / wrong
+    assert gains[0] == pytest.approx(first, rel=0.02)  # the goal's transition aside
+    assert all(later < earlier for earlier, later in zip(gains, gains[1:], strict=False))
+    assert gains[-1] > (1.0 - ERROR_BOUNDS[1]) / ERROR_BOUNDS[1]  # the bound: never deaf
+    assert joint.right[h] == 4 and joint.wrong[other] == 4
+
+
+def test_the_answers_so_far_decide_what_the_next_yes_is_worth() -> None:
+    """Against a goal it does not hover, a yes over cell h is worth (1 − ε_h) / ε_other, each
+    ε the Beta predictive given the answers so far under that goal: after two noes elsewhere
+    (right under both goals) a yes counts more than a first one, after a yes elsewhere (wrong
+    under both) less."""
+    counts = PersonProfile.neutral().answer_errors
+    h, third = GRID.index((4, 7)), GRID.index((1, 1))
+
+    def gain_after(answers: list[tuple[bool, tuple[int, int]]]) -> float:
+        joint = JointBelief(MODEL, (0.0,), (0.0,), (MODEL.config.sigma,), np.ones(1), counts)
+        for answer, cell in answers:
+            joint.update(Observation(answer=answer), cell, None)
+        before = joint.marginal[h] / joint.marginal[third]
+        joint.update(Observation(answer=True), (4, 7), None)
+        return float(joint.marginal[h] / joint.marginal[third] / before)
+
+    wrong, right = counts
+    first = gain_after([])
+    assert first == pytest.approx(right / wrong, rel=0.02)  # the goal's transition aside
+    after_noes = gain_after([(False, (2, 2)), (False, (6, 12))])
+    assert after_noes == pytest.approx((right + 2) / wrong, rel=0.02)
+    after_yes = gain_after([(True, (2, 2))])
+    assert after_yes == pytest.approx((right / (wrong + right + 1)) / ((wrong + 1) / (wrong + right + 1)),
+                                      rel=0.02)
+    assert after_yes < first < after_noes
+
+
 def test_a_yes_tells_the_offset_the_pointings_alone_cannot() -> None:
     """Pointing 8 cm in +x and -8 cm in y of the goal: pointings alone leave the offset at its
     prior; yes answers over the goal's cell pin it down (to within what the prior's pull
@@ -95,10 +145,12 @@ def test_learn_keeps_the_offset_and_counts_a_misheard_answer() -> None:
     assert -0.08 < ox < -0.015 and 0.005 < oy < 0.04
     wrong = after.answer_errors[0] - before.answer_errors[0]
     right = after.answer_errors[1] - before.answer_errors[1]
-    assert wrong == pytest.approx(1.0, abs=0.05) and right == pytest.approx(24.0, abs=0.05)
+    # Nearly all the belief ends on the goal (a little stays elsewhere: the goal may move,
+    # and answers wrong under another goal say that ε_a would be large there, up to 0.3).
+    assert wrong == pytest.approx(1.0, abs=0.15) and right == pytest.approx(24.0, abs=0.15)
     assert after.answers == (before.answers[0] + 25, before.answers[1])
-    # One wrong in 25 on top of the prior's 2.8 in 20.
-    assert after.answer_error == pytest.approx(3.8 / 45.0, abs=0.002)
+    # About one wrong in 25 on top of the prior's 1.2 in 10.
+    assert after.answer_error == pytest.approx(2.2 / 35.0, abs=0.005)
 
 
 def test_trials_with_goals_all_over_their_cells_tell_the_persons_offset() -> None:
