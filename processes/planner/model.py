@@ -6,7 +6,8 @@ over the cells in row-major order (cell [ix, iy] is index ix*Gy + iy).
 Two likelihood profiles:
 - `paper`: the thesis's equations (6), (7), (9) as printed, and every pointing frame counted.
 - `calibrated` (default): proper conditionals p(o | goal) with stated error rates, soft
-  relation boundaries near the reference, one aggregated gesture observation per step.
+  relation boundaries where the reference's cell ends, one aggregated gesture observation
+  per step.
 
 Besides the likelihoods the update uses, the model offers the generative side the solver
 samples from (what a person in a given goal cell would say or point at), precomputed as
@@ -34,6 +35,9 @@ REWARD_WAIT = -3.0
 REWARD_HOVER_H1 = (4.0, -2.0)  # (over the goal, elsewhere) for horizon 1
 REWARD_HOVER = (-1.0, -2.0)  # for longer horizons
 GAMMA = 0.9
+# Left, right, front and behind hold from this fraction of a cell's side beyond the
+# reference (`_soft_membership`): half a cell, where the reference's own cell ends.
+RELATION_MARGIN = 0.5
 
 
 @dataclass(frozen=True)
@@ -360,18 +364,21 @@ def _soft_membership(direction: str, centers: np.ndarray, refs: np.ndarray, soft
                      cell_size: tuple[float, float]) -> np.ndarray:
     """Soft spatial relations (directions are the person's: left = -y, right = +y,
     front = +x, behind = -x) of the (n, 2) cell centres to (m, 2) references: (m, n).
-    Half-plane boundaries fade over `softness` metres at the reference; `on` is a Gaussian
-    of half a cell, `near` one of one cell."""
+    Half-plane boundaries lie `RELATION_MARGIN` of a cell beyond the reference, where the
+    reference's own cell ends when it is at a cell's centre (the paper's cell tests: the
+    reference's cell is not to its own right), and fade over `softness` metres; `on` is a
+    Gaussian of half a cell, `near` one of one cell."""
     dx = centers[None, :, 0] - refs[:, :1]
     dy = centers[None, :, 1] - refs[:, 1:]
+    mx, my = RELATION_MARGIN * cell_size[0], RELATION_MARGIN * cell_size[1]
     if direction == "left":
-        return _sigmoid(-dy / softness)
+        return _sigmoid((-dy - my) / softness)
     if direction == "right":
-        return _sigmoid(dy / softness)
+        return _sigmoid((dy - my) / softness)
     if direction == "front":
-        return _sigmoid(dx / softness)
+        return _sigmoid((dx - mx) / softness)
     if direction == "behind":
-        return _sigmoid(-dx / softness)
+        return _sigmoid((-dx - mx) / softness)
     cell = max(cell_size)
     d2 = dx**2 + dy**2
     if direction == "on":

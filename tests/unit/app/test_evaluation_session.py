@@ -38,14 +38,18 @@ def test_rows_per_trial_index_and_the_profile_learned_between_them() -> None:
     assert all(r.trials == 4 for r in rows) and len(results) == 12
     table = format_table(rows)
     assert "trial" in table.splitlines()[0]
-    # The person's offset is learned after each trial: a profile at the end of a session is
-    # far from the neutral prior.
+    # The person's offset is learned after each trial: profiles at the end of a session are
+    # far from the neutral prior (on average: one session's goals may tell little).
     e = Evaluator(s)
-    profile = PersonProfile.neutral("x")
-    for index in range(3):
-        _, profile = e.session_trial("GYR", "simple", 0, index, profile)
-    ox, oy = profile.offset()
-    assert profile.trials == 3
+    offsets = []
+    for trial in range(6):
+        profile = PersonProfile.neutral("x")
+        for index in range(3):
+            _, profile = e.session_trial("GYR", "simple", trial, index, profile)
+        assert profile.trials == 3
+        offsets.append(profile.offset())
+    ox = sum(o[0] for o in offsets) / len(offsets)
+    oy = sum(o[1] for o in offsets) / len(offsets)
     assert ox > 0.02 and oy < -0.01  # toward the person's +10 cm in x and -8 cm in y
 
 

@@ -110,11 +110,11 @@ def test_referring_update_paper() -> None:
 
 
 def test_referring_update_calibrated() -> None:
-    # Soft boundaries: membership sigmoid(distance beyond the reference / 0.04 m), the
-    # relation stated with 0.9 where it holds and 0.1 where it does not.
+    # Soft boundaries: membership sigmoid((distance beyond the reference - half a cell) /
+    # 0.04 m), the relation stated with 0.9 where it holds and 0.1 where it does not.
     spoon = (0.25, 0.45)
     m = model("calibrated", {"spoon": spoon})
-    left = [0.1 + 0.8 * sigmoid((spoon[1] - cy) / 0.04) for _, cy in CENTERS]
+    left = [0.1 + 0.8 * sigmoid((spoon[1] - cy - 0.1) / 0.04) for _, cy in CENTERS]
     near = [0.1 + 0.8 * math.exp(-((cx - spoon[0]) ** 2 + (cy - spoon[1]) ** 2) / (2 * 0.2**2))
             for cx, cy in CENTERS]
     lik = [a * b for a, b in zip(left, near, strict=True)]
@@ -132,9 +132,12 @@ def test_attentive_reference_uses_the_held_position(profile: str) -> None:
     if profile == "paper":
         lik = [0.99 if GRID.cell(i)[1] > 1 else 0.01 / 5 for i in range(N)]
     else:
-        lik = [0.1 + 0.8 * sigmoid((cy - held[1]) / 0.04) for _, cy in CENTERS]
+        lik = [0.1 + 0.8 * sigmoid((cy - held[1] - 0.1) / 0.04) for _, cy in CENTERS]
     expected = normalised([p * q for p, q in zip(predicted(PRIOR), lik, strict=True)])
     assert np.allclose(out, expected)
+    # The held object's own cell is not to its right: "a little to the right" counts against it.
+    here = GRID.index(GRID.cell_of(held))
+    assert lik[here] < 0.2
     # Without a held position (or with an unknown object) the relation says nothing.
     nothing = Observation(refs=(Ref("right", "robot"), Ref("left", "teapot")))
     assert np.allclose(m.update(PRIOR, nothing, None, None), predicted(PRIOR))
