@@ -24,6 +24,7 @@ VAD_MODES = (0, 1, 2, 3)
 # docs/speech.md compares them; "pocketsphinx-words": its language model also holds single
 # direction words ("left")
 RECOGNIZERS = ("whisper", "moonshine", "pocketsphinx", "pocketsphinx-words")
+ENDPOINTERS = ("silero", "pocketsphinx")  # drivers/speech/endpointer.py
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,10 @@ class WavSpeechConfig:
     # pocketsphinx: reject an utterance scoring this much per frame below free phones
     oov_margin: float = 18.0
     min_confidence: float = 0.0  # reject below this posterior (measured: a poor test)
+    # where utterances end: "silero" (the Silero VAD; the whisper extra) closes one after
+    # `vad_silence` s without speech; "pocketsphinx" is its endpointer (`vad_mode`, `vad_window`)
+    endpointer: str = "silero"
+    vad_silence: float = 0.3
     vad_mode: int = 2  # 0 (loose) .. 3 (strict)
     vad_window: float = 0.3  # s of speech / silence that switch the endpointer
 
@@ -118,7 +123,16 @@ class WavSpeechConfig:
         if self.gap < 0:
             raise ValueError(f"gap: must be >= 0; got {self.gap}")
         _check_whisper(self.recognizer, self.max_no_speech, self.min_logprob, self.min_answer_logprob)
+        _check_endpointer(self.endpointer, self.vad_silence)
         _check_recognition(self.vad_mode, self.vad_window, self.oov_margin, self.min_confidence)
+
+
+def _check_endpointer(endpointer: str, vad_silence: float) -> None:
+    if endpointer not in ENDPOINTERS:
+        raise ValueError(f"endpointer: must be one of {', '.join(ENDPOINTERS)}; got {endpointer!r}")
+    if not 0.1 <= vad_silence <= 2.0:
+        raise ValueError(f"vad_silence: must be within 0.1 .. 2.0 s (longer than the 0.064 s pause "
+                         f"a transcriber starts decoding at); got {vad_silence}")
 
 
 def _check_whisper(recognizer: str, max_no_speech: float, min_logprob: float,
@@ -148,6 +162,8 @@ class MicSpeechConfig:
     answer_check: bool = True
     oov_margin: float = 18.0
     min_confidence: float = 0.0
+    endpointer: str = "silero"
+    vad_silence: float = 0.3
     vad_mode: int = 2
     vad_window: float = 0.3
 
@@ -159,6 +175,7 @@ class MicSpeechConfig:
         if not self.retry > 0:
             raise ValueError(f"retry: must be positive; got {self.retry}")
         _check_whisper(self.recognizer, self.max_no_speech, self.min_logprob, self.min_answer_logprob)
+        _check_endpointer(self.endpointer, self.vad_silence)
         _check_recognition(self.vad_mode, self.vad_window, self.oov_margin, self.min_confidence)
 
 
@@ -201,28 +218,30 @@ class SceneInfo:
 def recognizer_config(c: WavSpeechConfig | MicSpeechConfig | SimSpeechConfig) -> Any:
     from placemate.drivers.speech.recognizer import RecognizerConfig
 
-    bare_words = isinstance(c, (WavSpeechConfig, MicSpeechConfig)) and c.recognizer == "pocketsphinx-words"
+    if isinstance(c, SimSpeechConfig):
+        return RecognizerConfig(oov_margin=c.oov_margin, min_confidence=c.min_confidence,
+                                vad_mode=c.vad_mode, vad_window=c.vad_window)
     return RecognizerConfig(oov_margin=c.oov_margin, min_confidence=c.min_confidence,
-                            vad_mode=c.vad_mode, vad_window=c.vad_window, bare_words=bare_words)
+                            vad_mode=c.vad_mode, vad_window=c.vad_window,
+                            bare_words=c.recognizer == "pocketsphinx-words",
+                            endpointer=c.endpointer, vad_silence=c.vad_silence)
 
 
 def make_recognizer(c: WavSpeechConfig | MicSpeechConfig | SimSpeechConfig, objects: Sequence[str],
                     synonyms: Mapping[str, str], cache_dir: Path | None) -> Any:
     """The recogniser the config names, built for this scene's objects."""
     if isinstance(c, (WavSpeechConfig, MicSpeechConfig)) and c.recognizer == "whisper":
-        from placemate.drivers.speech.recognizer import RecognizerConfig
         from placemate.drivers.speech.whisper import WhisperConfig, WhisperRecognizer
 
-        endpointer = RecognizerConfig(vad_mode=c.vad_mode, vad_window=c.vad_window)
+        endpointer = recognizer_config(c)
         return WhisperRecognizer(objects, synonyms, WhisperConfig(
             min_logprob=c.min_logprob, max_no_speech=c.max_no_speech,
             min_answer_logprob=c.min_answer_logprob, answer_check=c.answer_check,
             endpointer=endpointer), cache_dir)
     if isinstance(c, (WavSpeechConfig, MicSpeechConfig)) and c.recognizer == "moonshine":
         from placemate.drivers.speech.moonshine import MoonshineConfig, MoonshineRecognizer
-        from placemate.drivers.speech.recognizer import RecognizerConfig
 
-        endpointer = RecognizerConfig(vad_mode=c.vad_mode, vad_window=c.vad_window)
+        endpointer = recognizer_config(c)
         return MoonshineRecognizer(objects, synonyms, MoonshineConfig(
             answer_check=c.answer_check, endpointer=endpointer), cache_dir)
     from placemate.drivers.speech.recognizer import Recognizer

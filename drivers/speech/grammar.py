@@ -33,8 +33,19 @@ from placemate.runtime.vocabulary import (
 
 # The answer wordings: a comma goes after one that opens a sentence, as Whisper writes it
 # ("No, to the left"), so that punctuation does not weigh in the comparison.
+Encoded = tuple[np.ndarray, int]  # Whisper's encoder output (1, frames / 2, width) and its frames
+
 ANSWERS = frozenset({tuple(tokens(t)) for t in (*SPOKEN.yes, *SPOKEN.no)}
                     | {p for p, (kind, _) in PHRASES.items() if kind == AFFIRM})
+
+
+# What a lone word misheard as an answer most often was ("left" as "that's it")
+DIRECTION_WORDS = ("left", "right", "front", "back")
+
+
+def bare_answer(text: str) -> bool:
+    """`text` is an answer's wording and nothing else ("yes", "that's it", "no, not there")."""
+    return tuple(tokens(text)) in ANSWERS
 
 
 def written(text: str) -> str:
@@ -68,27 +79,33 @@ class Rescorer:
         """Every word of `text` is one the parser knows."""
         return all(w in self.known for w in tokens(text) if w != ",")
 
-    def scores(self, features: tuple[np.ndarray, int], texts: Sequence[str]) -> list[float]:
+    def scores(self, encoded: Encoded, texts: Sequence[str]) -> list[float]:
         """Whisper's average log-probability per token of each text, given the utterance's
-        encoder input and frame count (`WhisperRecognizer.features`): one encoder run, the
+        encoder output (`WhisperRecognizer.encode`, the one its text was decoded from): the
         texts teacher-forced in one batch."""
         import ctranslate2
 
-        mel, frames = features
-        whisper = self.model.model
-        encoded = np.asarray(whisper.encode(ctranslate2.StorageView.from_array(mel), to_cpu=True))
+        output, frames = encoded
         batch = ctranslate2.StorageView.from_array(
-            np.ascontiguousarray(np.repeat(encoded, len(texts), axis=0)))
+            np.ascontiguousarray(np.repeat(output, len(texts), axis=0)))
         ids = [self.tokenizer.encode(written(t)) for t in texts]
-        results = whisper.align(batch, list(self.tokenizer.sot_sequence), ids, frames)
+        results = self.model.model.align(batch, list(self.tokenizer.sot_sequence), ids, frames)
         return [float(np.mean(np.log(np.maximum(1e-12, r.text_token_probs)))) for r in results]
 
-    def choose(self, features: tuple[np.ndarray, int], free: str, heard: str) -> str | None:
+    def choose(self, encoded: Encoded, free: str, heard: str) -> str | None:
         """pocketsphinx's sentence `heard` instead of Whisper's `free` text, or None (keep
         Whisper's). One that may hold a yes or a no must be within the narrower
         `answer_margin`: a misheard answer is the worst error."""
         if not heard or heard == free:
             return None
-        own, other = self.scores(features, [free, heard])
+        own, other = self.scores(encoded, [free, heard])
         margin = self.answer_margin if may_hold_answer(heard) else self.margin
         return heard if other >= own - margin else None
+
+    def answer_lead(self, encoded: Encoded, answer: str) -> float:
+        """How much likelier Whisper finds a bare answer than the likeliest lone direction
+        word, with no prompt (average token log-probability): the prompt's answers make
+        Whisper write one for a muffled "left"; heard without it, a real answer leads by
+        far."""
+        own, *directions = self.scores(encoded, [answer, *DIRECTION_WORDS])
+        return own - max(directions)

@@ -33,7 +33,7 @@ _model_lock = threading.Lock()  # loading, and one transcription at a time
 @dataclass(frozen=True)
 class MoonshineConfig:
     answer_check: bool = True  # decode an utterance that may hold an answer with pocketsphinx too
-    endpointer: RecognizerConfig = RecognizerConfig()
+    endpointer: RecognizerConfig = RecognizerConfig(endpointer="silero")
 
 
 def _transcriber() -> Any:

@@ -5,7 +5,8 @@ built from generated sentences at start-up and cached in the run folder. Speech 
 vocabulary is told apart by a second decoder that hears free phone sequences: when the
 best sentence of the vocabulary scores far below them, the utterance is rejected. Audio is
 16 kHz mono 16-bit; anything else is converted first. Long audio is split into utterances
-with pocketsphinx's voice-activity endpointer.
+by an endpointer (`endpointer.py`: pocketsphinx's own by default here, the Silero VAD as the
+drivers choose it).
 
 Utterances are decoded while they are being heard (the decoder is fed frame by frame),
 so at the end of speech only the final search remains: that keeps latency low.
@@ -26,10 +27,11 @@ from pathlib import Path
 import numpy as np
 import pocketsphinx
 
+from placemate.drivers.speech.endpointer import RATE as RATE  # re-exported: every recogniser hears it
+from placemate.drivers.speech.endpointer import PocketsphinxEndpointer, SileroEndpointer
 from placemate.drivers.speech.lm import arpa, template_words, training_sentences
 from placemate.runtime.vocabulary import tokens, words_of
 
-RATE = 16000
 CMN_SHIFT = 4.0  # change of the running cepstral mean's c0 that calls for a second pass
 log = logging.getLogger("placemate.speech.recognizer")
 
@@ -52,6 +54,10 @@ class RecognizerConfig:
     phone_beam: float = 1e-20  # the phone decoder only scores: a narrower beam is enough
     phone_lw: float = 2.0  # weight of the bundled phone trigram model
     bare_words: bool = False  # the language model also holds single direction words ("left")
+    endpointer: str = "pocketsphinx"  # or "silero" (endpointer.py): where utterances end
+    vad_threshold: float = 0.5  # silero: speech probability that starts speech
+    vad_silence: float = 0.3  # silero: s without speech that end an utterance
+    vad_pause: float = 0.064  # silero: s without speech that may end it (a transcriber decodes ahead)
 
 
 @dataclass(frozen=True)
@@ -264,37 +270,35 @@ class Recognizer:
 class Stream:
     """Frames in (as from a microphone), utterances out as soon as each one ends.
 
-    The endpointer only decides where utterances start and end; the decoder gets the raw
-    audio from `PREROLL` seconds before the start (the endpointer's own output clips the
-    first and last sounds) until the end is detected. The pre-roll reaches back past the
-    previous utterance's end (into the silence the endpointer waited for), never into its
-    speech: an utterance that starts right after another must not lose its first word.
+    The endpointer (`endpointer.py`) only decides where utterances start and end; the
+    decoder gets the raw audio from `PREROLL` seconds before the start (the endpointer
+    starts late, after some speech) until the end is detected. The pre-roll reaches back
+    past the previous utterance's end (into the silence the endpointer waited for), never
+    into its speech: an utterance that starts right after another must not lose its first
+    word.
 
     A recogniser that transcribes whole utterances is also told when the speech paused
-    (`pause`: `PAUSE_FRAMES` frames without speech, by a VAD that decides as the
-    endpointer's own) and when it went on (`resume`). The endpointer closes an utterance
-    only after a whole window of such frames, so a transcriber can decode the utterance up
-    to its pause while the endpointer waits, and throw that away if the speech goes on.
+    (`pause`: the endpointer's `pause_frames` frames without speech, fewer than close the
+    utterance) and when it went on (`resume`), so that it can decode the utterance up to
+    its pause while the endpointer waits, and throw that away if the speech goes on. When
+    that decode reads as a whole utterance (`ended`), the utterance closes at once, without
+    the rest of the endpointer's silence.
     """
 
     PREROLL = 1.0
-    PAUSE_FRAMES = 5  # of the 10 frames (0.3 s) of silence after which the endpointer closes
 
     def __init__(self, recognizer: Recognizer) -> None:
         c = recognizer.config
         self.recognizer = recognizer
-        self.endpointer = pocketsphinx.Endpointer(
-            window=c.vad_window, ratio=c.vad_ratio, vad_mode=c.vad_mode, sample_rate=RATE
-        )
-        self.frame_samples = self.endpointer.frame_bytes // 2
-        frames = int((c.vad_window + self.PREROLL) / self.endpointer.frame_length) + 1
+        self.endpointer = (SileroEndpointer(c.vad_threshold, c.vad_silence, c.vad_pause)
+                           if c.endpointer == "silero"
+                           else PocketsphinxEndpointer(c.vad_mode, c.vad_window, c.vad_ratio))
+        self.frame_samples = self.endpointer.frame_samples
+        frames = int((self.endpointer.window + self.PREROLL) / self.endpointer.frame_length) + 1
         self.history: deque[tuple[float, bytes]] = deque(maxlen=frames)  # (start s, frame)
         self._pause: Callable[[], None] | None = getattr(recognizer, "pause", None)
         self._resume: Callable[[], None] | None = getattr(recognizer, "resume", None)
-        # The endpointer does not tell its VAD's decisions: a second VAD, fed the same
-        # frames from the same start, makes the same ones.
-        self.vad = (pocketsphinx.Vad(c.vad_mode, RATE, self.endpointer.frame_length)
-                    if self._pause is not None else None)
+        self._ended: Callable[[], bool] | None = getattr(recognizer, "ended", None)
         self.silent = 0  # frames without speech in a row
         self.in_utterance = False
         self.start = 0.0
@@ -305,25 +309,28 @@ class Stream:
         """One frame of exactly `frame_samples` samples; a Hearing when an utterance ended."""
         self.history.append((self.seconds, frame))
         self.seconds += len(frame) / (2 * RATE)
-        speech = self.endpointer.process(frame)
-        if self.vad is not None:
-            self.silent = 0 if self.vad.is_speech(frame) else self.silent + 1
+        ep = self.endpointer
+        speech = ep.process(frame)
+        self.silent = 0 if ep.frame_speech else self.silent + 1
         rec = self.recognizer
         if not self.in_utterance:
-            if speech is None:
+            if not speech:
                 return None
             self.in_utterance = True
-            self.start = max(self.speech_end, self.endpointer.speech_start - self.PREROLL)
+            self.start = max(self.speech_end, ep.speech_start - self.PREROLL)
             rec.begin()
             rec.feed(b"".join(f for t, f in self.history if t >= self.start - 1e-6))
         else:
             rec.feed(frame)
-            if self.silent == self.PAUSE_FRAMES and self._pause is not None:
+            if self.silent == ep.pause_frames and self._pause is not None:
                 self._pause()
             elif self.silent == 0 and self._resume is not None:
                 self._resume()
-        if not self.endpointer.in_speech:
-            return self._finish(self.endpointer.speech_end)
+            if (ep.in_speech and self.silent >= ep.pause_frames and self._ended is not None
+                    and self._ended()):
+                ep.end_speech(self.seconds - self.silent * ep.frame_length)
+        if not ep.in_speech:
+            return self._finish(ep.speech_end)
         return None
 
     def close(self, frame: bytes) -> Hearing | None:

@@ -103,6 +103,17 @@ class Transcribing:
             self._decoding.cancel()  # only stops it if it has not started: its result is dropped
             self._decoding = None
 
+    def ended(self) -> bool:
+        """The decode begun at the pause has finished and reads as a whole utterance: the
+        stream may close the utterance now (`Stream`)."""
+        d = self._decoding
+        return d is not None and d.done() and not d.cancelled() and self.whole_utterance(d.result())
+
+    def whole_utterance(self, decoded: Any) -> bool:
+        """Whether a decode of the audio up to a pause reads as a finished utterance; a
+        transcriber that cannot tell says no, and the endpointer's silence decides."""
+        return False
+
     def take_audio(self) -> np.ndarray | None:
         """The utterance's audio (decoding ahead: up to its last pause), as floats (None if
         under 0.1 s), and a fresh buffer."""

@@ -25,8 +25,9 @@ does). Per recogniser:
   CPU time over the same span (every thread) and the endpointer's wait (audio time) do
   not, so they are printed too.
 The recognisers are loaded once each, before measuring; the targets are checked for the
-default (the `wav` driver's), the others are its baselines in the same run, and so is
-Whisper decoding each utterance only once it has ended (`whisper-at-end`).
+default (the `wav` driver's), the others are its baselines in the same run, and so are
+Whisper decoding each utterance only once it has ended (`whisper-at-end`) and Whisper on
+utterances cut by pocketsphinx's endpointer (`whisper-pocketsphinx-endpointer`).
 """
 
 from __future__ import annotations
@@ -191,10 +192,14 @@ def recognizers(cache: Path, names: tuple[str, ...] | None = None) -> dict[str, 
         t0 = time.perf_counter()
         out[name] = make_recognizer(WavSpeechConfig(path=".", recognizer=name), OBJECTS, SYNONYMS, cache)
         print(f"{name}: loaded in {time.perf_counter() - t0:.2f} s")
-        if name == "whisper":  # the latency baseline: each utterance decoded once it has closed
+        if name == "whisper":  # the latency baselines
+            # each utterance decoded once it has closed (no decode ahead, no early close)
             at_end = make_recognizer(WavSpeechConfig(path=".", recognizer=name), OBJECTS, SYNONYMS, cache)
             at_end.speculative = False
             out["whisper-at-end"] = at_end
+            # the utterances cut by pocketsphinx's endpointer (the previous default)
+            out["whisper-pocketsphinx-endpointer"] = make_recognizer(
+                WavSpeechConfig(path=".", recognizer=name, endpointer="pocketsphinx"), OBJECTS, SYNONYMS, cache)
     return out
 
 

@@ -70,10 +70,11 @@ def test_a_pause_inside_an_utterance_is_decoded_ahead_and_thrown_away() -> None:
     assert ahead.pauses == 2 and ahead.resumes == 1  # after "yes" (speech went on), after "no"
     assert len(ahead.decoded) in (1, 2)  # the first may be dropped before it started
     assert h.text == f"{ahead.decoded[-1]} samples"  # the decode begun after "no"
-    # it ends PAUSE_FRAMES frames into the silence after "no" (the span ends one frame into
-    # it), not 10 frames in, where the endpointer closed the utterance
-    frame = Stream(ahead).frame_samples / RATE
-    assert ahead.decoded[-1] / RATE - (h.end - h.start) == pytest.approx((Stream.PAUSE_FRAMES - 1) * frame)
+    # it ends `pause_frames` frames into the silence after "no" (the span ends one frame
+    # into it), not 10 frames in, where the endpointer closed the utterance
+    endpointer = Stream(ahead).endpointer
+    assert ahead.decoded[-1] / RATE - (h.end - h.start) == pytest.approx(
+        (endpointer.pause_frames - 1) * endpointer.frame_length)
 
 
 def test_decoding_at_the_end_decodes_once_and_the_span_is_the_same() -> None:
@@ -121,7 +122,9 @@ def test_real_whisper_decoding_ahead_gives_the_text_of_the_audio_up_to_the_pause
     (span,) = heard(lengths, samples)
     start = round(span.start * RATE)
     up_to_pause = samples[start : start + lengths.decoded[-1]].astype(np.float32) / 32768.0
-    whisper = WhisperRecognizer(OBJECTS, SYNONYMS, WhisperConfig(), tmp_path)
+    # the same endpointer as `Lengths`; fed as fast as it goes, the speech after the pause
+    # comes long before the decode could close the utterance early
+    whisper = WhisperRecognizer(OBJECTS, SYNONYMS, WhisperConfig(endpointer=RecognizerConfig()), tmp_path)
     (h,) = heard(whisper, samples)
     assert (h.start, h.end) == (span.start, span.end)
-    assert h.text == whisper.transcribe(up_to_pause)[0] and parse(h.text, OBJECTS).affirm is not None
+    assert h.text == whisper.transcribe(up_to_pause).text and parse(h.text, OBJECTS).affirm is not None

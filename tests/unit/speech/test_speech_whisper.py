@@ -25,6 +25,7 @@ pytest.importorskip("faster_whisper", reason="needs the whisper extra: pip insta
 from placemate.drivers.speech.grammar import written  # noqa: E402
 from placemate.drivers.speech.transcriber import plain  # noqa: E402
 from placemate.drivers.speech.whisper import (  # noqa: E402
+    Decoded,
     WhisperConfig,
     WhisperRecognizer,
     _unrepeated,
@@ -95,35 +96,32 @@ def test_a_sentence_is_put_to_whisper_as_it_writes_one() -> None:
 
 
 def test_only_text_with_words_the_parser_does_not_know_is_rescored(whisper: WhisperRecognizer) -> None:
-    assert whisper.rescorer is not None
     assert whisper.rescorer.whole("no, a bit more to the left of the cup and also toward you")
     assert not whisper.rescorer.whole("connect")
     assert not whisper.rescorer.whole("i'm there")
 
 
 def test_whisper_scores_what_was_said_above_what_was_not(whisper: WhisperRecognizer) -> None:
-    assert whisper.rescorer is not None
     for clip, said, other in (("tflm_yes_1000ms.wav", "yes", "no"), ("tflm_no_1000ms.wav", "no", "yes"),
                               ("fc_back_0.wav", "back", "that's it")):
         x = read_wav(AUDIO / clip).astype(np.float32) / 32768.0
-        right, wrong = whisper.rescorer.scores(whisper.features(x), [said, other])
+        right, wrong = whisper.rescorer.scores(whisper.encode(x), [said, other])
         assert right > wrong + 1.0, (clip, right, wrong)
 
 
 def test_pocketsphinx_sentence_is_taken_only_when_whisper_finds_it_about_as_likely(
         whisper: WhisperRecognizer) -> None:
     rescorer = whisper.rescorer
-    assert rescorer is not None
     # unrelated speech that pocketsphinx forced into the vocabulary: far below Whisper's text
     x = read_wav(AUDIO / "ps_002.wav").astype(np.float32) / 32768.0
-    assert rescorer.choose(whisper.features(x), "four queen of clothes", "fork way nope close") is None
+    assert rescorer.choose(whisper.encode(x), "four queen of clothes", "fork way nope close") is None
     x = read_wav(AUDIO / "fc_back_0.wav").astype(np.float32) / 32768.0
-    assert rescorer.choose(whisper.features(x), "back", "that's it") is None  # never an answer made up
+    assert rescorer.choose(whisper.encode(x), "back", "that's it") is None  # never an answer made up
     if HAS_TTS:
         from placemate.drivers.speech.synth import speak, with_noise
 
         x = with_noise(speak("on there", "en-us"), 25.0, seed=3).astype(np.float32) / 32768.0
-        assert rescorer.choose(whisper.features(x), "i'm there", "on there") == "on there"
+        assert rescorer.choose(whisper.encode(x), "i'm there", "on there") == "on there"
 
 
 def test_the_gate_rejects_what_whisper_doubts(whisper: WhisperRecognizer) -> None:
@@ -212,3 +210,52 @@ def test_the_model_is_a_local_folder_never_a_download(whisper: WhisperRecognizer
     folder = Path(model_path())
     assert (folder / "model.bin").is_file() and (folder / "tokenizer.json").is_file()
     assert os.environ["HF_HUB_OFFLINE"] == "1"  # set by the recogniser: the hub stays offline
+
+
+def test_a_bare_answer_whisper_finds_nearly_as_likely_as_a_direction_word_is_dropped(
+        whisper: WhisperRecognizer) -> None:
+    """A real, noisy "left", cut 0.1 s after its end as an endpointer may cut it, that the
+    prompt makes Whisper write as "that's it" (pocketsphinx hears "yes"): without the prompt
+    "left" scores close to it, so the answer is not taken; a real "yes" and "no" lead every
+    direction word by far."""
+    left = read_wav(AUDIO / "fc2_left_1.wav")[: int(0.64 * RATE)]
+    h = whisper.decode(left.astype("<i2").tobytes())
+    assert h is not None and h.text == "that's it" and not h.rejected
+    assert not h.answer_ok
+    for clip, answer in (("tflm_yes_1000ms.wav", "yes"), ("tflm_no_1000ms.wav", "no")):
+        x = read_wav(AUDIO / clip).astype(np.float32) / 32768.0
+        assert whisper.rescorer.answer_lead(whisper.encode(x), answer) > 3.0, clip
+
+
+def test_whole_utterances_are_those_that_need_nothing_more(whisper: WhisperRecognizer) -> None:
+    x = read_wav(AUDIO / "tflm_yes_1000ms.wav").astype(np.float32) / 32768.0
+    encoded = whisper.encode(x)
+
+    def whole(text: str, logprob: float = -0.3) -> bool:
+        return whisper.whole_utterance(Decoded(text, logprob, 0.01, encoded))
+
+    assert whole("no") and whole("behind the cup") and whole("no, not there")
+    assert not whole("left")  # may begin "left of the cup"
+    assert not whole("to the left of") and not whole("a bit")
+    assert not whole("")
+    assert not whole("behind the cup", logprob=-2.0)  # the gate would reject it
+
+
+def test_a_whole_utterance_closes_without_the_rest_of_the_silence(whisper: WhisperRecognizer) -> None:
+    """A real "no" and a second of quiet: once the decode begun at the pause has finished and
+    reads as whole, the next frame closes the utterance, long before the silence would."""
+    rng = np.random.default_rng(2)
+    no = read_wav(AUDIO / "tflm_no_1000ms.wav").astype(np.float64)
+    pcm = np.clip(np.concatenate([no, rng.normal(0, 10, RATE)]), -32768, 32767).astype("<i2")
+    stream = whisper.stream()
+    n = stream.frame_samples
+    for i in range(0, len(pcm) - n + 1, n):
+        h = stream.push(pcm[i : i + n].tobytes())
+        if whisper._decoding is not None:
+            whisper._decoding.result(timeout=30)  # the decode ahead has finished
+        if h is not None:
+            break
+    assert h is not None and h.text == "no"
+    closed_at = (i + n) / RATE
+    silence = stream.endpointer.window
+    assert closed_at < h.end + silence - 0.05
