@@ -31,10 +31,10 @@ from placemate.runtime.vocabulary import (
     words_of,
 )
 
-# The answer wordings: a comma goes after one that opens a sentence, as Whisper writes it
-# ("No, to the left"), so that punctuation does not weigh in the comparison.
 Encoded = tuple[np.ndarray, int]  # Whisper's encoder output (1, frames / 2, width) and its frames
 
+# The answer wordings: a comma goes after one that opens a sentence, as Whisper writes it
+# ("No, to the left"), so that punctuation does not weigh in the comparison.
 ANSWERS = frozenset({tuple(tokens(t)) for t in (*SPOKEN.yes, *SPOKEN.no)}
                     | {p for p, (kind, _) in PHRASES.items() if kind == AFFIRM})
 

@@ -23,8 +23,9 @@ done = threading.Event()
 shutdown = process.Shutdown(done.set)
 print("ready", flush=True)
 for line in sys.stdin:  # each line asks: stopped yet, and why
-    print(repr(shutdown.reason), flush=True)
-    if done.is_set():
+    stopped = done.is_set()  # before the reason is read: the reason is set first, so a
+    print(repr(shutdown.reason), flush=True)  # stopped child always answers 'SIGTERM'
+    if stopped:
         break
 """
 
