@@ -24,7 +24,6 @@ import numpy as np
 import pocketsphinx
 
 RATE = 16000  # every recogniser hears 16 kHz mono 16-bit audio
-ENDPOINTERS = ("silero", "pocketsphinx")
 
 
 class PocketsphinxEndpointer:

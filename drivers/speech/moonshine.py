@@ -9,8 +9,8 @@ drops the answer when pocketsphinx hears the opposite one).
 `moonshine-voice` 0.0.73 ships the English model inside its wheel (later versions download
 it): the model is loaded from the installed package's folder and nothing is downloaded at
 run time. Moonshine's own voice-activity detector is turned off (threshold 0): utterances
-are cut by pocketsphinx's endpointer (the same `Stream` as the other recognisers) and each
-is transcribed whole once it ends. The model is loaded once per process.
+are cut by the endpointer (`endpointer.py`; the same `Stream` as the other recognisers) and
+each is transcribed whole once it ends. The model is loaded once per process.
 """
 
 from __future__ import annotations

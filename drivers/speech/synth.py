@@ -108,8 +108,11 @@ def noise(n: int, kind: str = "pinknoise", seed: int = 0) -> np.ndarray:
     return x / rms
 
 
+PAD_S = 0.3  # s of silence (then noise) either side of a synthesised sample's speech
+
+
 def with_noise(speech: np.ndarray, snr_db: float, kind: str = "pinknoise", seed: int = 0,
-               pad_s: float = 0.3) -> np.ndarray:
+               pad_s: float = PAD_S) -> np.ndarray:
     """Speech padded with `pad_s` of silence each side, plus noise at `snr_db` (relative to
     the speech's power while it speaks)."""
     pad = np.zeros(int(pad_s * RATE))
@@ -121,9 +124,21 @@ def with_noise(speech: np.ndarray, snr_db: float, kind: str = "pinknoise", seed:
     return out
 
 
+SPEECH_END_LEVEL = 0.02  # of the clean speech's peak: below this after its last sound
+
+
+def last_sound(speech: np.ndarray) -> float:
+    """Seconds from the start of clean speech to its last sample louder than
+    `SPEECH_END_LEVEL` of its peak (the synthesiser's own trailing silence is not speech)."""
+    level = np.abs(speech.astype(np.float64))
+    loud = np.nonzero(level > SPEECH_END_LEVEL * level.max())[0]
+    return float(loud[-1] + 1) / RATE if len(loud) else 0.0
+
+
 @dataclass(frozen=True)
 class Sample:
-    """One synthesised test utterance and the expression it should give."""
+    """One synthesised test utterance and the expression it should give; `speech_end` is
+    the seconds from the audio's start to the speech's last sound."""
 
     text: str
     voice: str
@@ -131,6 +146,7 @@ class Sample:
     snr_db: float
     audio: np.ndarray
     expected: Expression
+    speech_end: float
 
 
 def synthesized_set(n: int, objects: Sequence[str], seed: int = 0, snr_db: Sequence[float] = (20.0, 15.0),
@@ -156,8 +172,9 @@ def synthesized_set(n: int, objects: Sequence[str], seed: int = 0, snr_db: Seque
         voice = voices[i % len(voices)]
         speed = speeds[(i // len(voices)) % len(speeds)]
         snr = snr_db[i % len(snr_db)]
-        audio = with_noise(speak(text, voice, speed), snr, seed=seed * 1000 + i)
-        out.append(Sample(text, voice, speed, snr, audio, expected))
+        speech = speak(text, voice, speed)
+        audio = with_noise(speech, snr, seed=seed * 1000 + i)
+        out.append(Sample(text, voice, speed, snr, audio, expected, PAD_S + last_sound(speech)))
     return out
 
 

@@ -159,11 +159,7 @@ class WhisperRecognizer(Transcribing):
             return None
         confidence = math.exp(logprob)
         w = self.whisper
-        rejected = ""
-        if no_speech > w.max_no_speech:
-            rejected = f"no speech (probability {no_speech:.2f} > {w.max_no_speech})"
-        elif logprob < w.min_logprob:
-            rejected = f"unsure (log-probability {logprob:.2f} < {w.min_logprob})"
+        rejected = self.rejection(d)
         if (self.rescoring and no_speech <= w.max_no_speech
                 and (rejected or not self.rescorer.whole(text))):
             heard = self.placing_sentence(start, end)
@@ -192,16 +188,23 @@ class WhisperRecognizer(Transcribing):
         output = self.model.model.encode(ctranslate2.StorageView.from_array(mel), to_cpu=True)
         return np.asarray(output), frames
 
+    def rejection(self, decoded: Decoded) -> str:
+        """Why the gate rejects a reading ("" when it passes)."""
+        w = self.whisper
+        if decoded.no_speech > w.max_no_speech:
+            return f"no speech (probability {decoded.no_speech:.2f} > {w.max_no_speech})"
+        if decoded.logprob < w.min_logprob:
+            return f"unsure (log-probability {decoded.logprob:.2f} < {w.min_logprob})"
+        return ""
+
     def whole_utterance(self, decoded: Decoded) -> bool:
         """A text the gate passes, whose last word does not call for more, and that is not
         one lone word other than an answer ("right", "left" may begin "right of the cup").
         (Whisper's punctuation does not tell: after the prompt it often ends a whole
         sentence without a full stop.)"""
         words = tokens(decoded.text)
-        w = self.whisper
         return (bool(words) and words[-1] not in OPEN_ENDS
-                and (len(words) > 1 or (words[0],) in ANSWER_PHRASES)
-                and decoded.logprob >= w.min_logprob and decoded.no_speech <= w.max_no_speech)
+                and (len(words) > 1 or (words[0],) in ANSWER_PHRASES) and not self.rejection(decoded))
 
     def transcribe(self, x: np.ndarray) -> Decoded:
         """Whisper's reading of float audio."""

@@ -47,8 +47,6 @@ SYNONYMS = {"box": "robot"}
 SENTENCES = 120
 UNRELATED = 10
 REAL_AUDIO = Path(__file__).resolve().parents[2] / "tests" / "data" / "audio"
-SYNTH_PAD_S = 0.3  # synth pads this much noise before and after the speech
-SPEECH_END_LEVEL = 0.02  # of the clean speech's peak: below this after its end
 TARGETS = {"real_commands": 0.90, "real_unrelated": 1 / 40, "synth_accuracy": 0.90,
            "synth_yes_no": 0.97, "p50_ms": 250.0, "p99_ms": 600.0}
 
@@ -79,19 +77,10 @@ def real_clips(part: str, objects: tuple[str, ...] = OBJECTS) -> list[Clip]:
 
 
 def synth_clips(part: str) -> list[Clip]:
-    from placemate.drivers.speech.synth import evaluation_set, speak
+    from placemate.drivers.speech.synth import evaluation_set
 
-    return [Clip(f"{s.voice}/{s.speed}/{s.snr_db:.0f}dB: {s.text}", s.audio, s.expected,
-                 SYNTH_PAD_S + _last_sound(speak(s.text, s.voice, s.speed)))
+    return [Clip(f"{s.voice}/{s.speed}/{s.snr_db:.0f}dB: {s.text}", s.audio, s.expected, s.speech_end)
             for s in evaluation_set(part, SENTENCES, OBJECTS, UNRELATED)]
-
-
-def _last_sound(speech: np.ndarray) -> float:
-    """Seconds from the start of clean speech to its last sample louder than
-    `SPEECH_END_LEVEL` of its peak (the synthesiser's own trailing silence is not speech)."""
-    level = np.abs(speech.astype(np.float64))
-    loud = np.nonzero(level > SPEECH_END_LEVEL * level.max())[0]
-    return float(loud[-1] + 1) / 16000.0 if len(loud) else 0.0
 
 
 def _pct(xs: list[float], q: float) -> float:
