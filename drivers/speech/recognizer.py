@@ -54,6 +54,9 @@ class RecognizerConfig:
     phone_beam: float = 1e-20  # the phone decoder only scores: a narrower beam is enough
     phone_lw: float = 2.0  # weight of the bundled phone trigram model
     bare_words: bool = False  # the language model also holds single direction words ("left")
+    # pocketsphinx's flat-lexicon second search at the utterance's end: a little more
+    # accurate, p50 55 ms after the audio (the answer check goes without it: docs/speech.md)
+    fwdflat: bool = True
     endpointer: str = "pocketsphinx"  # or "silero" (endpointer.py): where utterances end
     vad_threshold: float = 0.5  # silero: speech probability that starts speech
     vad_silence: float = 0.3  # silero: s without speech that end an utterance
@@ -160,7 +163,8 @@ class Recognizer:
                 tmp.write_text(text)
                 os.replace(tmp, path)
         self._words_args = dict(hmm=hmm, dict=str(dict_file), lm=str(lm_file), samprate=RATE,
-                                beam=config.beam, lw=config.lw, topn=config.topn, loglevel="FATAL")
+                                beam=config.beam, lw=config.lw, topn=config.topn, fwdflat=config.fwdflat,
+                                loglevel="FATAL")
         self._phones_args = dict(hmm=hmm, allphone=os.path.join(model, "en-us", "en-us-phone.lm.bin"),
                                  samprate=RATE, beam=config.phone_beam, pbeam=config.phone_beam,
                                  lw=config.phone_lw, topn=config.topn, loglevel="FATAL")

@@ -15,6 +15,7 @@ decode the whole utterance once it has closed.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -60,7 +61,10 @@ class Transcribing:
                  endpointer: RecognizerConfig, answer_check: bool, cache_dir: Path | None) -> None:
         self.config = endpointer  # what `Stream` reads
         self.vocabulary: frozenset[str] = frozenset()  # open: any word
-        self.checker = Recognizer(objects, synonyms, endpointer, cache_dir) if answer_check else None
+        # The check's final search must not wait on the flat-lexicon pass: it cost p50 55 ms
+        # after the close and changed no answer on the tuning part (docs/speech.md).
+        self.checker = (Recognizer(objects, synonyms, dataclasses.replace(endpointer, fwdflat=False),
+                                   cache_dir) if answer_check else None)
         self._checking = False  # the checker is inside an utterance
         self._audio: list[bytes] = []
         self._bytes = 0  # of audio in this utterance

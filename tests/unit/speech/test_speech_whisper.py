@@ -259,3 +259,12 @@ def test_a_whole_utterance_closes_without_the_rest_of_the_silence(whisper: Whisp
     closed_at = (i + n) / RATE
     silence = stream.endpointer.window
     assert closed_at < h.end + silence - 0.05
+
+
+@pytest.mark.parametrize(("clip", "affirm"), [("tflm_yes_1000ms.wav", True), ("tflm_no_1000ms.wav", False)])
+def test_the_answer_check_hears_real_answers_without_the_flat_pass(whisper: WhisperRecognizer, clip: str,
+                                                                   affirm: bool) -> None:
+    # the check skips pocketsphinx's flat-lexicon search at the utterance's end (its time)
+    assert whisper.checker is not None and not whisper.checker.config.fwdflat
+    h = whisper.checker.decode(read_wav(AUDIO / clip).astype("<i2").tobytes())
+    assert h is not None and h.accepted and parse(h.text, OBJECTS, SYNONYMS).affirm is affirm
