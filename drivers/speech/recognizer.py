@@ -54,9 +54,10 @@ class RecognizerConfig:
     phone_beam: float = 1e-20  # the phone decoder only scores: a narrower beam is enough
     phone_lw: float = 2.0  # weight of the bundled phone trigram model
     bare_words: bool = False  # the language model also holds single direction words ("left")
-    # pocketsphinx's flat-lexicon second search at the utterance's end: a little more
-    # accurate, p50 55 ms after the audio (the answer check goes without it: docs/speech.md)
-    fwdflat: bool = True
+    # what pocketsphinx does after the utterance's end: its flat-lexicon search (p50 55 ms),
+    # and a second decoding when the channel mean moved (`CMN_SHIFT`, 300 ms and more); a
+    # little more accurate, and the answer check goes without both (docs/speech.md)
+    second_passes: bool = True
     endpointer: str = "pocketsphinx"  # or "silero" (endpointer.py): where utterances end
     vad_threshold: float = 0.5  # silero: speech probability that starts speech
     vad_silence: float = 0.3  # silero: s without speech that end an utterance
@@ -163,7 +164,7 @@ class Recognizer:
                 tmp.write_text(text)
                 os.replace(tmp, path)
         self._words_args = dict(hmm=hmm, dict=str(dict_file), lm=str(lm_file), samprate=RATE,
-                                beam=config.beam, lw=config.lw, topn=config.topn, fwdflat=config.fwdflat,
+                                beam=config.beam, lw=config.lw, topn=config.topn, fwdflat=config.second_passes,
                                 loglevel="FATAL")
         self._phones_args = dict(hmm=hmm, allphone=os.path.join(model, "en-us", "en-us-phone.lm.bin"),
                                  samprate=RATE, beam=config.phone_beam, pbeam=config.phone_beam,
@@ -203,11 +204,11 @@ class Recognizer:
         The decoders normalise the channel with a running cepstral mean. When that mean
         moved a lot during the utterance (the first one, or a new level or microphone), the
         utterance was decoded against the wrong mean: it is decoded once more with the new
-        one (`CMN_SHIFT`; a loud 1 s "right" is missed without this)."""
+        one (`CMN_SHIFT`, with `second_passes`; a loud 1 s "right" is missed without this)."""
         self.decoder.end_utt()
         self.phones.end_utt()
         words, phones = self.decoder, self.phones
-        if abs(self._cmn0() - self._cmn_before) > CMN_SHIFT:
+        if self.config.second_passes and abs(self._cmn0() - self._cmn_before) > CMN_SHIFT:
             # Decoders that only ever see whole utterances normalise each by its own mean.
             self.redecoded += 1
             words, phones = self._batch_decoders()

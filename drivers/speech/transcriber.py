@@ -61,9 +61,10 @@ class Transcribing:
                  endpointer: RecognizerConfig, answer_check: bool, cache_dir: Path | None) -> None:
         self.config = endpointer  # what `Stream` reads
         self.vocabulary: frozenset[str] = frozenset()  # open: any word
-        # The check's final search must not wait on the flat-lexicon pass: it cost p50 55 ms
-        # after the close and changed no answer on the tuning part (docs/speech.md).
-        self.checker = (Recognizer(objects, synonyms, dataclasses.replace(endpointer, fwdflat=False),
+        # The check must not wait on pocketsphinx's second passes after the close (p50 55 ms,
+        # at times 300 ms more); without them the tuning parts gave the same answers
+        # (docs/speech.md).
+        self.checker = (Recognizer(objects, synonyms, dataclasses.replace(endpointer, second_passes=False),
                                    cache_dir) if answer_check else None)
         self._checking = False  # the checker is inside an utterance
         self._audio: list[bytes] = []

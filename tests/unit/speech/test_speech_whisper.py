@@ -262,9 +262,9 @@ def test_a_whole_utterance_closes_without_the_rest_of_the_silence(whisper: Whisp
 
 
 @pytest.mark.parametrize(("clip", "affirm"), [("tflm_yes_1000ms.wav", True), ("tflm_no_1000ms.wav", False)])
-def test_the_answer_check_hears_real_answers_without_the_flat_pass(whisper: WhisperRecognizer, clip: str,
+def test_the_answer_check_hears_real_answers_without_second_passes(whisper: WhisperRecognizer, clip: str,
                                                                    affirm: bool) -> None:
-    # the check skips pocketsphinx's flat-lexicon search at the utterance's end (its time)
-    assert whisper.checker is not None and not whisper.checker.config.fwdflat
+    # the check skips pocketsphinx's passes after the utterance's end (their time)
+    assert whisper.checker is not None and not whisper.checker.config.second_passes
     h = whisper.checker.decode(read_wav(AUDIO / clip).astype("<i2").tobytes())
     assert h is not None and h.accepted and parse(h.text, OBJECTS, SYNONYMS).affirm is affirm
