@@ -1,7 +1,8 @@
 """Where utterances start and end in a stream of 16 kHz frames.
 
-Two endpointers behind the same small interface (`frame_samples`, `process`, `in_speech`,
-`speech_start`, `speech_end`, `pause_frames`):
+Two endpointers behind the same small interface (`frame_samples`, `frame_length`, `window`,
+`process`, `end_speech`, `in_speech`, `speech_start`, `speech_end`, `frame_speech`,
+`pause_frames`):
 - `silero`: the Silero VAD (v6, the ONNX model faster-whisper ships; the `whisper` extra) run
   on every 32 ms frame. It hears the end of speech within a frame or two of the last sound and
   does not take steady noise for speech, so it can close an utterance after a short silence
@@ -123,7 +124,6 @@ class SileroEndpointer:
         self.speech_start = 0.0
         self.speech_end = 0.0
         self.frame_speech = False
-        self.probability = 0.0
 
     def process(self, frame: bytes) -> bool:
         x = np.frombuffer(frame, dtype="<i2").astype(np.float32) / 32768.0
@@ -133,11 +133,11 @@ class SileroEndpointer:
                                            "h": self._state[0], "c": self._state[1]})
         self._state = np.stack([h, c])
         self._context = x[-self.CONTEXT:]
-        self.probability = float(np.ravel(p)[0])
+        probability = float(np.ravel(p)[0])
         self._frames += 1
         now = self._frames * self.frame_length  # the end of this frame
         if not self.in_speech:
-            self.frame_speech = self.probability >= self.threshold
+            self.frame_speech = probability >= self.threshold
             self._onset = self._onset + 1 if self.frame_speech else 0
             if self._onset >= self.ONSET_FRAMES:
                 self.in_speech = True
@@ -145,7 +145,7 @@ class SileroEndpointer:
                 self.speech_start = now - self._onset * self.frame_length
                 return True
             return False
-        self.frame_speech = self.probability >= self.threshold - 0.15
+        self.frame_speech = probability >= self.threshold - 0.15
         if self.frame_speech:
             self._quiet = 0
             return True

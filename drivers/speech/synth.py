@@ -127,11 +127,12 @@ def with_noise(speech: np.ndarray, snr_db: float, kind: str = "pinknoise", seed:
 SPEECH_END_LEVEL = 0.02  # of the clean speech's peak: below this after its last sound
 
 
-def last_sound(speech: np.ndarray) -> float:
-    """Seconds from the start of clean speech to its last sample louder than
-    `SPEECH_END_LEVEL` of its peak (the synthesiser's own trailing silence is not speech)."""
-    level = np.abs(speech.astype(np.float64))
-    loud = np.nonzero(level > SPEECH_END_LEVEL * level.max())[0]
+def last_sound(speech: np.ndarray, level: float = SPEECH_END_LEVEL) -> float:
+    """Seconds from the start of speech to its last sample louder than `level` of its peak
+    (the synthesiser's own trailing silence is not speech; a recording's noise floor needs
+    a higher level)."""
+    amplitude = np.abs(speech.astype(np.float64))
+    loud = np.nonzero(amplitude > level * amplitude.max())[0]
     return float(loud[-1] + 1) / RATE if len(loud) else 0.0
 
 

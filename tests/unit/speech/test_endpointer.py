@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from placemate.drivers.speech import synth
 from placemate.drivers.speech.endpointer import RATE, PocketsphinxEndpointer, SileroEndpointer
 from placemate.drivers.speech.recognizer import Hearing, RecognizerConfig, Stream, read_wav
 
@@ -29,9 +30,8 @@ def spans(endpointer: SileroEndpointer | PocketsphinxEndpointer, samples: np.nda
     return out
 
 
-def last_sound(samples: np.ndarray, level: float = 0.1) -> float:
-    loud = np.nonzero(np.abs(samples.astype(np.float64)) > level * np.abs(samples).max())[0]
-    return float(loud[-1] + 1) / RATE
+def last_sound(recording: np.ndarray) -> float:
+    return synth.last_sound(recording, level=0.1)  # above the recordings' noise floor
 
 
 def quiet(seconds: float, seed: int = 0) -> np.ndarray:
