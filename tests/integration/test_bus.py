@@ -30,7 +30,12 @@ def test_every_message_type_crosses_the_bus(system: System) -> None:
     for msg in SAMPLES:
         system.publish(msg)
     for msg in SAMPLES:
-        assert inboxes[type(msg)].get(lambda m, msg=msg: m == msg, timeout=10) == msg
+        try:
+            inboxes[type(msg)].get(lambda m, msg=msg: m == msg, timeout=10)
+        except TimeoutError as e:
+            # which way it was lost: did the test node get it, and did either side count a gap
+            raise AssertionError(f"no echo of {msg!r}; the test node's stats: {system.stats('testnode')}; "
+                                 f"gaps the test's node counted: {system.node.dropped if system.node else '?'}") from e
 
 
 def bad_payloads(key: str) -> list[bytes]:
