@@ -148,8 +148,9 @@ class System:
 
     def start(self, name: str, *sets: str) -> subprocess.Popen[bytes]:
         """Start one process directly (no supervisor); the test's node is the router."""
+        # --parent-pid: the process follows a test run that is killed before its teardown
         args = ["run", name, "--deploy", str(self.path), "--run-dir", str(self.run_dir),
-                "--state-dir", str(self.state_dir)]
+                "--state-dir", str(self.state_dir), "--parent-pid", str(os.getpid())]
         for s in sets:
             args += ["--set", s]
         return self._spawn(name, args)
