@@ -54,7 +54,7 @@ def cmd_run(a: argparse.Namespace) -> int:
 def cmd_up(a: argparse.Namespace) -> int:
     from placemate.runtime.supervisor import up
 
-    return up(a.deploy, a.set, a.run_dir, a.host, a.state_dir)
+    return up(a.deploy, a.set, a.run_dir, a.host, a.state_dir, a.parent_pid)
 
 
 def cmd_check(a: argparse.Namespace) -> int:
@@ -253,6 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "(default .placemate/state/<deploy>-<robot>-<digest>)")
     p.add_argument("--host", default=os.environ.get("PLACEMATE_HOST", ""),
                    help="run only the processes whose `host` is this (and those that name none)")
+    p.add_argument("--parent-pid", type=int, default=0, help=argparse.SUPPRESS)
     p = add("run", cmd_run, "run one process (what the supervisor starts)")
     p.add_argument("name")
     _deploy_args(p, positional=False)

@@ -77,13 +77,15 @@ class Child:
 
 class Supervisor:
     def __init__(self, deploy_path: str, sets: Sequence[str], deploy: Deploy, run_dir: Path,
-                 host: str = "", state_dir: Path | None = None) -> None:
+                 host: str = "", state_dir: Path | None = None, parent_pid: int = 0) -> None:
+        """`parent_pid`: stop when that process is gone (a test run that starts it)."""
         self.deploy_path = deploy_path
         self.sets = list(sets)
         self.deploy = deploy
         self.run_dir = run_dir
         self.state_dir = state_dir or default_state_dir(deploy)
         self.host = host
+        self.parent_pid = parent_pid
         self.children = {n: Child(c) for n, c in deploy.processes.items()
                          if c.enabled and (not host or c.host in ("", host))}
         self.node: Node | None = None
@@ -209,7 +211,7 @@ class Supervisor:
         # takes up to their stop timeouts plus a kill; past that the supervisor exits anyway
         # and the children follow it (they watch their parent).
         stop_wait = max((c.config.restart.stop_timeout for c in self.children.values()), default=0.0)
-        Shutdown(node.stop, deadline=stop_wait + KILL_WAIT_S + STOP_DEADLINE_S)
+        Shutdown(node.stop, self.parent_pid, deadline=stop_wait + KILL_WAIT_S + STOP_DEADLINE_S)
         log.info("supervising %s; run folder %s; state folder %s; bus %s %s", ", ".join(self.children),
                  self.run_dir, self.state_dir, "router on" if hosts_router else "peer of",
                  ", ".join(bus.router_listen))
@@ -254,7 +256,8 @@ def default_run_dir() -> Path:
     return Path(".placemate") / "runs" / time.strftime("%Y%m%d-%H%M%S")
 
 
-def up(deploy_path: str, sets: Sequence[str], run_dir: str = "", host: str = "", state_dir: str = "") -> int:
+def up(deploy_path: str, sets: Sequence[str], run_dir: str = "", host: str = "", state_dir: str = "",
+       parent_pid: int = 0) -> int:
     block_stop_signals()
     setup_logging("supervisor")
     try:
@@ -278,7 +281,7 @@ def up(deploy_path: str, sets: Sequence[str], run_dir: str = "", host: str = "",
         log.error("not starting: fix %s first (`placemate check %s` checks it again)", deploy_path, deploy_path)
         return 2
     rdir.mkdir(parents=True, exist_ok=True)
-    return Supervisor(deploy_path, sets, deploy, rdir, host, sdir).run()
+    return Supervisor(deploy_path, sets, deploy, rdir, host, sdir, parent_pid).run()
 
 
 def query_status(node: Node, timeout: float = 3.0) -> dict[str, Any] | None:

@@ -1,5 +1,6 @@
 """The supervisor with real children: restarts with backoff, gives up on a crash loop,
-stops everything on Ctrl-C, leaves no orphan when it is killed itself, reports a stopped
+stops everything on Ctrl-C, leaves no orphan when it is killed itself or when the process
+that started it with `--parent-pid` is gone, reports a stopped
 process as not answering within the status timeout, and a process refuses to start beside
 a live one of its name."""
 
@@ -15,7 +16,7 @@ from typing import Any
 import pytest
 
 from placemate.runtime.supervisor import query_status
-from tests.support.harness import System
+from tests.support.harness import REPO, System
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -109,6 +110,44 @@ def test_killed_supervisor_leaves_no_orphans(system: System) -> None:
         time.sleep(0.05)
     survivors = [p for p in pids if pid_alive(p)]
     assert not survivors, f"children outlived the supervisor by 2 s: {survivors}"
+
+
+# A parent that starts the supervisor to watch it (as the test harness does), says its pid,
+# and waits for it.
+PARENT = """
+import os, subprocess, sys
+deploy, run_dir, state_dir, log = sys.argv[1:]
+with open(log, "ab") as out:
+    sup = subprocess.Popen([sys.executable, "-m", "placemate.app.cli", "up", deploy, "--run-dir", run_dir,
+                            "--state-dir", state_dir, "--parent-pid", str(os.getpid())],
+                           stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+print(sup.pid, flush=True)
+sup.wait()
+"""
+
+
+def test_a_supervisor_whose_parent_is_gone_stops_everything(system: System) -> None:
+    system.deploy["processes"]["testnode"] = {}
+    log = system.tmp / "supervisor.log"
+    system.logs["supervisor"] = log
+    parent = subprocess.Popen(
+        [sys.executable, "-c", PARENT, str(system.write()), str(system.run_dir), str(system.state_dir), str(log)],
+        stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, start_new_session=True, cwd=REPO)
+    system.procs["parent"] = parent  # the harness kills its group (the supervisor's too) on failure
+    assert parent.stdout is not None
+    supervisor = int(parent.stdout.readline())
+    system.supervised = True
+    system.open()
+    system.wait_alive("testnode")
+    pids = [supervisor, *(s["pid"] for s in status(system).values())]
+    parent.kill()
+    parent.wait(timeout=5)
+    system.wait_alive("testnode", alive=False, timeout=10)
+    deadline = time.monotonic() + 10.0
+    while any(pid_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)  # polling for exits, not synchronising on a sleep
+    survivors = [p for p in pids if pid_alive(p)]
+    assert not survivors, f"outlived the parent by 10 s: {survivors}; log:\n{system.log_tail('supervisor')}"
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

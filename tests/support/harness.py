@@ -148,7 +148,7 @@ class System:
 
     def start(self, name: str, *sets: str) -> subprocess.Popen[bytes]:
         """Start one process directly (no supervisor); the test's node is the router."""
-        # --parent-pid: the process follows a test run that is killed before its teardown
+        # --parent-pid (here and in `up`): it follows a test run killed before its teardown
         args = ["run", name, "--deploy", str(self.path), "--run-dir", str(self.run_dir),
                 "--state-dir", str(self.state_dir), "--parent-pid", str(os.getpid())]
         for s in sets:
@@ -158,7 +158,8 @@ class System:
     def up(self, *sets: str) -> subprocess.Popen[bytes]:
         """Start the supervisor; it hosts the router and the test's node joins as a peer."""
         self.supervised = True
-        args = ["up", str(self.path), "--run-dir", str(self.run_dir), "--state-dir", str(self.state_dir)]
+        args = ["up", str(self.path), "--run-dir", str(self.run_dir), "--state-dir", str(self.state_dir),
+                "--parent-pid", str(os.getpid())]
         for s in sets:
             args += ["--set", s]
         return self._spawn("supervisor", args)
