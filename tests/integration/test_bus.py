@@ -26,6 +26,8 @@ def start_testnode(s: System) -> None:
 
 def test_every_message_type_crosses_the_bus(system: System) -> None:
     start_testnode(system)
+    node = system.node
+    assert node is not None
     inboxes = {t: system.inbox(t, suffix=f"echo/{t.KEY}") for t in MESSAGE_TYPES}
     for msg in SAMPLES:
         system.publish(msg)
@@ -35,7 +37,7 @@ def test_every_message_type_crosses_the_bus(system: System) -> None:
         except TimeoutError as e:
             # which way it was lost: did the test node get it, and did either side count a gap
             raise AssertionError(f"no echo of {msg!r}; the test node's stats: {system.stats('testnode')}; "
-                                 f"gaps the test's node counted: {system.node.dropped if system.node else '?'}") from e
+                                 f"gaps the test's node counted: {node.dropped}") from e
 
 
 def bad_payloads(key: str) -> list[bytes]:
